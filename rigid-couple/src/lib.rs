@@ -1,6 +1,21 @@
-//! `sph-rigid-couple` will couple Rapier rigid bodies to the `sph-core` fluid both ways:
-//! colliders sampled into Akinci et al. 2012 boundary particles, the fluid's reaction summed
-//! into a force and torque on each body, Rapier stepped in lockstep with the fluid. It holds
-//! no code yet; `sph-core`'s `World::add_boundary_body`, `World::body_motion_mut` and
-//! `World::boundary_forces` are the interface it will use.
+//! `sph-rigid-couple`: Rapier rigid bodies coupled both ways to the `sph-core` fluid through
+//! Akinci et al. 2012 boundary particles — the rigid half of the paper's scenes 2 and 3
+//! (movable cylinders hit by a dam break, bodies falling into water) and the sampling of
+//! scene 1's static obstacles.
+//!
+//! [`Coupling`] owns a Rapier [`rapier3d::prelude::PhysicsWorld`]; [`Coupling::add_body`]
+//! samples a body's colliders ([`sampling`]) into the fluid world's boundary, and
+//! [`Coupling::step`] steps fluid and bodies in lockstep. Meshes come from OBJ files through
+//! [`load_obj`].
 #![warn(missing_docs)]
+
+mod coupling;
+mod error;
+mod obj;
+pub mod sampling;
+
+pub use coupling::{CoupledBody, Coupling};
+pub use error::CouplingError;
+pub use obj::{load_obj, parse_obj};
+pub use rapier3d;
+pub use sampling::{Sampling, sample_shape};

@@ -158,15 +158,28 @@ impl Boundary {
         &self.grid
     }
 
-    /// Rebuilds the grid if a body moved or was added.
-    pub(crate) fn update_grid(&mut self) {
-        if self.dirty {
-            self.grid.build(&self.positions);
-            self.dirty = false;
-            if !self.has_movable() {
-                self.grid.release_scratch();
-            }
+    /// Rebuilds the grid if a body moved or was added; returns whether it did.
+    pub(crate) fn update_grid(&mut self) -> bool {
+        if !self.dirty {
+            return false;
         }
+        self.grid.build(&self.positions);
+        self.dirty = false;
+        if !self.has_movable() {
+            self.grid.release_scratch();
+        }
+        true
+    }
+
+    /// The largest speed of a movable body's particle (m/s).
+    pub(crate) fn max_movable_speed(&self) -> f32 {
+        self.bodies
+            .iter()
+            .filter(|b| b.movable)
+            .flat_map(|b| self.velocities[b.range.clone()].iter())
+            .map(|v| v.norm_squared())
+            .fold(0.0, f32::max)
+            .sqrt()
     }
 
     pub(crate) fn movable_mask(&self) -> Vec<bool> {

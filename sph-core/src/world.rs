@@ -298,18 +298,68 @@ impl World {
         }
         let id = self.boundary.add_body(points, movable, &self.params.kernel);
         self.movable_mask = self.boundary.movable_mask();
-        self.boundary.update_grid();
-        self.rebuild_adjacency();
+        self.refresh_boundary();
         Ok(id)
     }
 
+    /// How far inside a solid's surface its boundary particles belong: `rest_distance − r`.
+    ///
+    /// Fluid at rest keeps its first layer [`rest_distance`] from a layer of boundary
+    /// particles, that is `r` (a particle radius) outside a surface lying `rest_distance − r`
+    /// in front of the layer. The domain's walls are sampled this far outside its faces; a
+    /// body sampled this far inside its own surface displaces exactly its own volume, which is
+    /// what makes buoyancy come out right.
+    pub fn boundary_inset(&self) -> f32 {
+        rest_distance(&self.params.kernel, self.diameter) - self.config.particle_radius
+    }
+
     /// Positions and velocities of a movable body's boundary particles, to be overwritten
-    /// with its new pose before the next step.
+    /// with its new pose before the next step. The boundary grid is rebuilt at the next step
+    /// or [`World::refresh_boundary`], whichever comes first.
     ///
     /// # Panics
     /// If the body is static.
     pub fn body_motion_mut(&mut self, id: BodyId) -> (&mut [Vector3<f32>], &mut [Vector3<f32>]) {
         self.boundary.body_motion_mut(id)
+    }
+
+    /// Rebuilds the boundary grid and the fluid–boundary cell adjacency after bodies moved,
+    /// so that [`World::boundary`] is current for passes that run between steps (the
+    /// diffuse pass). [`World::step`] does this itself when needed.
+    pub fn refresh_boundary(&mut self) {
+        if self.boundary.update_grid() {
+            self.rebuild_boundary_adjacency();
+        }
+    }
+
+    /// Removes the fluid particles for which `inside(x)` holds (e.g. those a newly placed
+    /// body overlaps); returns how many. Fails, removing nothing, if no particle would be
+    /// left.
+    pub fn remove_fluid(
+        &mut self,
+        inside: impl Fn(&Vector3<f32>) -> bool + Sync,
+    ) -> Result<usize, ConfigError> {
+        let keep: Vec<bool> = self.positions.par_iter().map(|x| !inside(x)).collect();
+        let kept = keep.iter().filter(|&&k| k).count();
+        if kept == 0 {
+            return Err(ConfigError::new("fluid", "no fluid particle would be left"));
+        }
+        let removed = keep.len() - kept;
+        if removed == 0 {
+            return Ok(0);
+        }
+        fn retain<T: Copy>(v: &mut Vec<T>, keep: &[bool]) {
+            let mut k = keep.iter();
+            v.retain(|_| *k.next().unwrap());
+        }
+        retain(&mut self.positions, &keep);
+        retain(&mut self.velocities, &keep);
+        retain(&mut self.accelerations, &keep);
+        retain(&mut self.densities, &keep);
+        retain(&mut self.pressures, &keep);
+        retain(&mut self.pressure_terms, &keep);
+        self.sort_and_rebuild(true);
+        Ok(removed)
     }
 
     /// The boundary particles of all bodies (the domain's walls are body 0 when `walls`).
@@ -433,6 +483,9 @@ impl World {
     fn try_step(&mut self) -> Result<StepInfo, StepError> {
         let mut times = PhaseTimes::default();
         let t0 = Instant::now();
+        self.refresh_boundary();
+        times.neighbours = t0.elapsed();
+        let t0 = Instant::now();
         let nb = Neighbourhood {
             fluid: &self.grid,
             fluid_fluid: &self.fluid_fluid,
@@ -506,7 +559,9 @@ impl World {
         let t2 = Instant::now();
         times.forces = t2 - t1;
 
-        let v_max = max_norm(&self.velocities);
+        // A moving body's particles must not cross more of the fluid in a step than a fluid
+        // particle may: their speed enters the CFL condition too.
+        let v_max = max_norm(&self.velocities).max(self.boundary.max_movable_speed());
         let a_max = max_norm(&self.accelerations);
         let dt = cfl_time_step(
             self.config.cfl,
@@ -566,7 +621,7 @@ impl World {
 
         let resort = self.steps.is_multiple_of(self.config.sort_interval as u64);
         self.sort_and_rebuild(resort);
-        times.neighbours = t3.elapsed();
+        times.neighbours += t3.elapsed();
         Ok(StepInfo {
             dt,
             ends_frame,
@@ -605,6 +660,10 @@ impl World {
 
     fn rebuild_adjacency(&mut self) {
         self.grid.neighbor_cells(&self.grid, &mut self.fluid_fluid);
+        self.rebuild_boundary_adjacency();
+    }
+
+    fn rebuild_boundary_adjacency(&mut self) {
         self.grid
             .neighbor_cells(self.boundary.grid(), &mut self.fluid_boundary);
         if self.boundary.has_movable() {

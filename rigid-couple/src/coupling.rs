@@ -1,0 +1,397 @@
+//! Two-way rigid–fluid coupling (Akinci, Ihmsen, Akinci, Solenthaler, Teschner 2012,
+//! "Versatile rigid-fluid coupling for incompressible SPH", §4).
+//!
+//! Each coupled Rapier body is sampled once, in its own frame, into boundary particles of
+//! the fluid world. A step of [`Coupling::step`]:
+//!
+//! 1. steps the fluid ([`World::step`]); the fluid sees every body's particles at their
+//!    current pose and velocity, and gathers the opposite of its pressure and viscous force
+//!    on each particle of a movable body (Akinci 2012, eqs. 10–11, 13–14);
+//! 2. sums those forces into a force `F = Σ_b F_b` and a torque `τ = Σ_b (x_b − c) × F_b`
+//!    about the body's centre of mass `c` (eqs. 15–16) and sets them as the body's user
+//!    force and torque;
+//! 3. steps Rapier over the same interval — split into equal substeps no longer than
+//!    [`Coupling::max_rigid_step`] — so gravity, the fluid's force and the contacts between
+//!    bodies (Rapier's own) act together;
+//! 4. moves each movable body's particles to the new pose, `x_b = R·x_b⁰ + t`, with the
+//!    velocity `v_b = v + ω × (x_b − c)` the boundary viscosity uses.
+//!
+//! The fluid's force acts on the body over the interval for which the fluid felt the body at
+//! its start pose — an explicit (staggered) coupling, as in Akinci 2012. Momentum leaves the
+//! fluid and enters the body in equal amounts each step.
+//!
+//! **[choice]** Rapier's gravity is set to the fluid's, so that one scene has one gravity.
+//! Fluid particles that a body overlaps when it is added (closer than one particle radius to
+//! its surface, or inside it) are removed: they stand where the solid is.
+
+use crate::CouplingError;
+use crate::sampling::{Sampling, sample_collider};
+use rapier3d::math::{Pose, Vector};
+use rapier3d::prelude::*;
+use sph_core::nalgebra::Vector3;
+use sph_core::{BodyId, StepInfo, World};
+
+/// A Rapier body coupled to the fluid.
+#[derive(Clone, Debug)]
+pub struct CoupledBody {
+    name: String,
+    handle: RigidBodyHandle,
+    boundary: BodyId,
+    movable: bool,
+    /// Boundary particles in the body's frame.
+    local: Vec<Vector>,
+    force: Vector,
+    torque: Vector,
+}
+
+impl CoupledBody {
+    /// The body's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Its Rapier handle.
+    pub fn handle(&self) -> RigidBodyHandle {
+        self.handle
+    }
+
+    /// Its boundary particles in the fluid world.
+    pub fn boundary(&self) -> BodyId {
+        self.boundary
+    }
+
+    /// Whether it moves (a dynamic or kinematic body); a fixed body's particles are static.
+    pub fn is_movable(&self) -> bool {
+        self.movable
+    }
+
+    /// Its boundary particles in its own frame (m).
+    pub fn local_points(&self) -> &[Vector] {
+        &self.local
+    }
+
+    /// The fluid's force (N) on it in the last step.
+    pub fn fluid_force(&self) -> Vector {
+        self.force
+    }
+
+    /// The fluid's torque (N·m) about its centre of mass in the last step.
+    pub fn fluid_torque(&self) -> Vector {
+        self.torque
+    }
+}
+
+/// A Rapier world coupled two ways to an SPH fluid world.
+///
+/// ```
+/// use rapier3d::prelude::*;
+/// use sph_core::{Aabb, Config, World};
+/// use sph_rigid_couple::Coupling;
+///
+/// let mut config = Config::new(0.02, Aabb::new([0.0; 3], [0.4, 0.4, 0.4]));
+/// config.fluid.push(Aabb::new([0.0; 3], [0.4, 0.2, 0.4]));
+/// let mut fluid = World::new(config).unwrap();
+/// let mut coupling = Coupling::new(PhysicsWorld::new(), &fluid);
+/// let (ball, _) = coupling.physics_mut().insert(
+///     RigidBodyBuilder::dynamic().translation(Vector::new(0.2, 0.3, 0.2)),
+///     ColliderBuilder::ball(0.06).density(500.0),
+/// );
+/// coupling.add_body(&mut fluid, "ball", ball).unwrap();
+/// coupling.add_domain_walls(&fluid);
+/// for _ in 0..5 {
+///     coupling.step(&mut fluid).unwrap();
+/// }
+/// ```
+pub struct Coupling {
+    physics: PhysicsWorld,
+    bodies: Vec<CoupledBody>,
+    max_rigid_step: f32,
+}
+
+impl Coupling {
+    /// Couples `physics` to `fluid`, whose gravity it takes. No body is coupled yet.
+    pub fn new(mut physics: PhysicsWorld, fluid: &World) -> Self {
+        let g = fluid.config().gravity;
+        physics.gravity = Vector::new(g[0], g[1], g[2]);
+        Self {
+            physics,
+            bodies: Vec::new(),
+            max_rigid_step: 1.0 / 600.0,
+        }
+    }
+
+    /// The Rapier world.
+    pub fn physics(&self) -> &PhysicsWorld {
+        &self.physics
+    }
+
+    /// The Rapier world, to add bodies, joints or set kinematic targets. A body added here
+    /// interacts with the fluid only once passed to [`Coupling::add_body`].
+    pub fn physics_mut(&mut self) -> &mut PhysicsWorld {
+        &mut self.physics
+    }
+
+    /// The coupled bodies, in the order they were added.
+    pub fn bodies(&self) -> &[CoupledBody] {
+        &self.bodies
+    }
+
+    /// The longest Rapier step (s); a longer fluid step is split into equal substeps.
+    /// Default 1/600 s.
+    pub fn max_rigid_step(&self) -> f32 {
+        self.max_rigid_step
+    }
+
+    /// Sets [`Coupling::max_rigid_step`].
+    pub fn set_max_rigid_step(&mut self, dt: f32) -> Result<(), CouplingError> {
+        if !(dt > 0.0 && dt.is_finite()) {
+            return Err(CouplingError::Parameter {
+                name: "max_rigid_step",
+                reason: format!("{dt} must be positive and finite"),
+            });
+        }
+        self.max_rigid_step = dt;
+        Ok(())
+    }
+
+    /// The sampling the coupling uses for `fluid`: spacing `2r`, inset
+    /// [`World::boundary_inset`] (see [`crate::sampling`]).
+    pub fn sampling(fluid: &World) -> Sampling {
+        Sampling {
+            spacing: 2.0 * fluid.config().particle_radius,
+            inset: fluid.boundary_inset(),
+        }
+    }
+
+    /// Couples the Rapier body `handle` to the fluid under `name`: samples all its colliders
+    /// into one boundary body (fixed bodies into static particles, dynamic and kinematic ones
+    /// into movable particles) and removes the fluid particles it overlaps. Returns the
+    /// body's index in [`Coupling::bodies`].
+    pub fn add_body(
+        &mut self,
+        fluid: &mut World,
+        name: impl Into<String>,
+        handle: RigidBodyHandle,
+    ) -> Result<usize, CouplingError> {
+        let name = name.into();
+        if self.bodies.iter().any(|b| b.name == name) {
+            return Err(CouplingError::Body {
+                name,
+                reason: "another coupled body has this name".into(),
+            });
+        }
+        if self.bodies.iter().any(|b| b.handle == handle) {
+            return Err(CouplingError::Body {
+                name,
+                reason: "this Rapier body is already coupled".into(),
+            });
+        }
+        let body = self
+            .physics
+            .bodies
+            .get(handle)
+            .ok_or_else(|| CouplingError::Body {
+                name: name.clone(),
+                reason: "no such Rapier body".into(),
+            })?;
+        if body.colliders().is_empty() {
+            return Err(CouplingError::Body {
+                name,
+                reason: "the body has no collider to sample".into(),
+            });
+        }
+        let sampling = Self::sampling(fluid);
+        let mut local = Vec::new();
+        for &ch in body.colliders() {
+            let collider = &self.physics.colliders[ch];
+            let pose = collider
+                .position_wrt_parent()
+                .copied()
+                .unwrap_or(Pose::IDENTITY);
+            local.extend(
+                sample_collider(collider.shape(), &pose, &sampling).map_err(|e| {
+                    CouplingError::Body {
+                        name: name.clone(),
+                        reason: e.to_string(),
+                    }
+                })?,
+            );
+        }
+        let movable = !body.is_fixed();
+        let pose = *body.position();
+        let world_points: Vec<Vector3<f32>> = local
+            .iter()
+            .map(|&p| to_na(pose.transform_point(p)))
+            .collect();
+        // Fluid where the solid is would be compressed to an explosion: remove it.
+        let r = fluid.config().particle_radius;
+        let shapes: Vec<(Pose, SharedShape, rapier3d::parry::bounding_volume::Aabb)> = body
+            .colliders()
+            .iter()
+            .map(|&ch| {
+                let c = &self.physics.colliders[ch];
+                let pose = pose * c.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
+                let aabb = c.shape().compute_aabb(&pose).loosened(r);
+                (pose, c.shared_shape().clone(), aabb)
+            })
+            .collect();
+        fluid
+            .remove_fluid(|x| {
+                let p = Vector::new(x.x, x.y, x.z);
+                shapes.iter().any(|(pose, shape, aabb)| {
+                    aabb.contains_local_point(p) && shape.distance_to_point(pose, p, true) < r
+                })
+            })
+            .map_err(|e| CouplingError::Body {
+                name: name.clone(),
+                reason: format!("it would displace all the fluid ({e})"),
+            })?;
+        let boundary = fluid
+            .add_boundary_body(&world_points, movable)
+            .map_err(|e| CouplingError::Body {
+                name: name.clone(),
+                reason: e.to_string(),
+            })?;
+        self.bodies.push(CoupledBody {
+            name,
+            handle,
+            boundary,
+            movable,
+            local,
+            force: Vector::ZERO,
+            torque: Vector::ZERO,
+        });
+        let index = self.bodies.len() - 1;
+        if movable {
+            self.move_particles(fluid, index);
+            fluid.refresh_boundary();
+        }
+        Ok(index)
+    }
+
+    /// Adds fixed Rapier cuboids just outside the fluid domain's six faces, so bodies touch
+    /// the same walls the fluid does (the fluid's walls are `sph-core`'s own boundary
+    /// particles; these colliders are not sampled again). Each slab is as thick as a tenth of
+    /// the domain's largest side.
+    pub fn add_domain_walls(&mut self, fluid: &World) {
+        let domain = fluid.config().domain;
+        let min = Vector::from(domain.min);
+        let max = Vector::from(domain.max);
+        let size = max - min;
+        let centre = 0.5 * (min + max);
+        let t = 0.05 * size.max_element();
+        let walls = self.physics.insert_body(RigidBodyBuilder::fixed());
+        for axis in 0..3 {
+            for side in [-1.0f32, 1.0] {
+                let mut half = 0.5 * size + Vector::splat(2.0 * t);
+                half[axis] = t;
+                let mut c = centre;
+                c[axis] = if side < 0.0 {
+                    min[axis] - t
+                } else {
+                    max[axis] + t
+                };
+                let collider = ColliderBuilder::cuboid(half.x, half.y, half.z)
+                    .translation(c)
+                    .build();
+                self.physics.colliders.insert_with_parent(
+                    collider,
+                    walls,
+                    &mut self.physics.bodies,
+                );
+            }
+        }
+    }
+
+    /// One coupled step (see the module documentation); returns the fluid's step.
+    pub fn step(&mut self, fluid: &mut World) -> Result<StepInfo, CouplingError> {
+        let info = fluid.step().map_err(CouplingError::Fluid)?;
+        self.gather_forces(fluid);
+        let substeps = (info.dt / self.max_rigid_step).ceil().max(1.0);
+        self.physics.integration_parameters.dt = info.dt / substeps;
+        for _ in 0..substeps as usize {
+            self.physics.step();
+        }
+        for i in 0..self.bodies.len() {
+            let body = &self.bodies[i];
+            if !body.movable {
+                continue;
+            }
+            let rb = &self.physics.bodies[body.handle];
+            if !(rb.position().is_finite() && rb.linvel().is_finite() && rb.angvel().is_finite()) {
+                return Err(CouplingError::Body {
+                    name: body.name.clone(),
+                    reason: format!(
+                        "its pose or velocity became non-finite at t = {:.6} s",
+                        fluid.time()
+                    ),
+                });
+            }
+            self.move_particles(fluid, i);
+        }
+        fluid.refresh_boundary();
+        Ok(info)
+    }
+
+    /// Steps until the fluid's next output frame (needs its `frame_interval`).
+    pub fn advance_frame(&mut self, fluid: &mut World) -> Result<Vec<StepInfo>, CouplingError> {
+        let mut infos = Vec::new();
+        loop {
+            let info = self.step(fluid)?;
+            infos.push(info);
+            if info.ends_frame {
+                return Ok(infos);
+            }
+        }
+    }
+
+    /// Sums the fluid's forces on each dynamic body's particles into its user force and
+    /// torque (in `f64`, in particle order: the same result on any number of threads).
+    fn gather_forces(&mut self, fluid: &World) {
+        let positions = fluid.boundary().positions();
+        let forces = fluid.boundary_forces();
+        for body in &mut self.bodies {
+            if !body.movable {
+                continue;
+            }
+            let rb = &mut self.physics.bodies[body.handle];
+            let c = rb.center_of_mass();
+            let (mut f, mut tau) = ([0.0f64; 3], [0.0f64; 3]);
+            for i in fluid.boundary().body_range(body.boundary) {
+                let fb = forces[i];
+                let arm = Vector::new(positions[i].x, positions[i].y, positions[i].z) - c;
+                let t = arm.cross(Vector::new(fb.x, fb.y, fb.z));
+                for a in 0..3 {
+                    f[a] += fb[a] as f64;
+                    tau[a] += t[a] as f64;
+                }
+            }
+            body.force = Vector::new(f[0] as f32, f[1] as f32, f[2] as f32);
+            body.torque = Vector::new(tau[0] as f32, tau[1] as f32, tau[2] as f32);
+            if rb.is_dynamic() {
+                rb.reset_forces(false);
+                rb.reset_torques(false);
+                rb.add_force(body.force, true);
+                rb.add_torque(body.torque, true);
+            }
+        }
+    }
+
+    /// Moves body `i`'s particles to its Rapier pose and velocity.
+    fn move_particles(&mut self, fluid: &mut World, i: usize) {
+        let body = &self.bodies[i];
+        let rb = &self.physics.bodies[body.handle];
+        let pose = *rb.position();
+        let (v, w, c) = (rb.linvel(), rb.angvel(), rb.center_of_mass());
+        let (xs, vs) = fluid.body_motion_mut(body.boundary);
+        for ((x, u), &p) in xs.iter_mut().zip(vs.iter_mut()).zip(&body.local) {
+            let xw = pose.transform_point(p);
+            *x = to_na(xw);
+            *u = to_na(v + w.cross(xw - c));
+        }
+    }
+}
+
+fn to_na(v: Vector) -> Vector3<f32> {
+    Vector3::new(v.x, v.y, v.z)
+}

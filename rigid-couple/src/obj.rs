@@ -1,0 +1,50 @@
+//! Triangle meshes from Wavefront OBJ files (through `tobj`), for mesh colliders.
+
+use crate::CouplingError;
+use rapier3d::math::Vector;
+use std::io::BufRead;
+use std::path::Path;
+
+/// Loads every object of an OBJ file into one triangle mesh (polygons triangulated as a
+/// fan; points, lines, normals, texture coordinates and materials ignored). Errors name the
+/// file.
+pub fn load_obj(path: &Path) -> Result<(Vec<Vector>, Vec<[u32; 3]>), CouplingError> {
+    let file = std::fs::File::open(path)
+        .map_err(|e| CouplingError::Mesh(format!("{}: {e}", path.display())))?;
+    parse_obj(&mut std::io::BufReader::new(file))
+        .map_err(|e| CouplingError::Mesh(format!("{}: {e}", path.display())))
+}
+
+/// Parses OBJ text (see [`load_obj`]).
+pub fn parse_obj(reader: &mut impl BufRead) -> Result<(Vec<Vector>, Vec<[u32; 3]>), String> {
+    let options = tobj::LoadOptions {
+        triangulate: true,
+        single_index: false,
+        ignore_points: true,
+        ignore_lines: true,
+        ..Default::default()
+    };
+    let (models, _) =
+        tobj::load_obj_buf(reader, &options, |_| Ok((Vec::new(), Default::default())))
+            .map_err(|e| e.to_string())?;
+    let mut vertices = Vec::new();
+    let mut triangles = Vec::new();
+    for model in &models {
+        let mesh = &model.mesh;
+        let base = vertices.len() as u32;
+        for p in mesh.positions.chunks_exact(3) {
+            let v = Vector::new(p[0], p[1], p[2]);
+            if !v.is_finite() {
+                return Err(format!("object '{}' has a non-finite vertex", model.name));
+            }
+            vertices.push(v);
+        }
+        for t in mesh.indices.chunks_exact(3) {
+            triangles.push([base + t[0], base + t[1], base + t[2]]);
+        }
+    }
+    if triangles.is_empty() {
+        return Err("no triangle in the file".into());
+    }
+    Ok((vertices, triangles))
+}
