@@ -22,7 +22,6 @@ pub fn parse_obj(reader: &mut impl BufRead) -> Result<(Vec<Vector>, Vec<[u32; 3]
         single_index: false,
         ignore_points: true,
         ignore_lines: true,
-        ..Default::default()
     };
     let (models, _) =
         tobj::load_obj_buf(reader, &options, |_| Ok((Vec::new(), Default::default())))
