@@ -1,0 +1,256 @@
+//! Two-way rigid coupling beyond statics: momentum exchange, a dam break pushing a body
+//! downstream, and fluid that never passes through a body — a fast falling one, a moving
+//! paddle, one placed overlapping the fluid.
+
+use rapier3d::prelude::*;
+use sph_core::nalgebra::Vector3;
+use sph_core::{Aabb, Config, World, sample_block};
+use sph_rigid_couple::Coupling;
+
+/// The deepest a fluid particle is inside body `i`'s collider, beyond its boundary layer
+/// (which lies `inset` inside the surface): 0 if none has passed the layer.
+fn deepest_past_layer(fluid: &World, coupling: &Coupling, i: usize) -> f32 {
+    let body = &coupling.bodies()[i];
+    let physics = coupling.physics();
+    let inset = fluid.boundary_inset();
+    let mut worst = 0.0f32;
+    for &ch in physics.bodies[body.handle()].colliders() {
+        let c = &physics.colliders[ch];
+        for x in fluid.positions() {
+            let p = Vector::new(x.x, x.y, x.z);
+            let depth = -c.shape().distance_to_point(c.position(), p, false);
+            worst = worst.max(depth - inset);
+        }
+    }
+    worst
+}
+
+#[test]
+fn momentum_of_fluid_and_body_changes_only_by_gravity() {
+    // No walls: a blob of water thrown at a floating ball, both falling freely. The fluid's
+    // pressure and friction on the ball and the ball's on the fluid cancel, so the total
+    // momentum changes by the weight's impulse alone.
+    let r = 0.0125_f32;
+    let domain = Aabb::new([-1.0; 3], [1.0; 3]);
+    let mut config = Config::new(r, domain);
+    config.walls = false;
+    config.speed_of_sound = Some(30.0);
+    let positions = sample_block([-0.45, 0.0, -0.1], [-0.25, 0.2, 0.1], r);
+    let v0 = Vector3::new(2.0, 0.0, 0.0);
+    let velocities = vec![v0; positions.len()];
+    let mut fluid = World::with_fluid(config, positions, velocities).expect("valid");
+    let mut coupling = Coupling::new(PhysicsWorld::new(), &fluid);
+    let (ball, _) = coupling.physics_mut().insert(
+        RigidBodyBuilder::dynamic().translation(Vector::new(0.0, 0.1, 0.0)),
+        ColliderBuilder::ball(0.1).density(500.0),
+    );
+    coupling
+        .add_body(&mut fluid, "ball", ball)
+        .expect("coupled");
+    let m = fluid.particle_mass() as f64;
+    let fluid_mass = m * fluid.positions().len() as f64;
+    let ball_mass = coupling.physics().bodies[ball].mass() as f64;
+    let momentum = |fluid: &World, coupling: &Coupling| {
+        let p_fluid = fluid
+            .velocities()
+            .iter()
+            .fold(Vector3::<f64>::zeros(), |s, v| s + v.cast::<f64>() * m);
+        let vb = coupling.physics().bodies[ball].linvel();
+        p_fluid + Vector3::new(vb.x as f64, vb.y as f64, vb.z as f64) * ball_mass
+    };
+    let p0 = momentum(&fluid, &coupling);
+    let g = Vector3::new(0.0, -9.81, 0.0);
+    while fluid.time() < 0.25 {
+        coupling.step(&mut fluid).expect("stable");
+    }
+    let t = fluid.time();
+    let p = momentum(&fluid, &coupling);
+    let expected = p0 + g * ((fluid_mass + ball_mass) * t);
+    let vb = coupling.physics().bodies[ball].linvel();
+    println!("momentum {p:?}, expected {expected:?}, ball velocity {vb:?}");
+    // The ball was hit: it took a good share of the blob's horizontal momentum.
+    assert!(
+        vb.x as f64 * ball_mass > 0.1 * p0.x,
+        "ball barely moved: {vb:?}"
+    );
+    // Balance to f32 round-off of the step's sums (relative 1e-4 of the initial momentum).
+    let error = (p - expected).norm();
+    assert!(
+        error < 1e-3 * p0.norm(),
+        "momentum off by {error} kg·m/s of {}",
+        p0.norm()
+    );
+}
+
+fn tank(r: f32, size: [f32; 3], water: Aabb) -> (World, Coupling) {
+    let mut config = Config::new(r, Aabb::new([0.0; 3], size));
+    config.fluid.push(water);
+    config.frame_interval = Some(0.02);
+    let fluid = World::new(config).expect("valid");
+    let coupling = Coupling::new(PhysicsWorld::new(), &fluid);
+    (fluid, coupling)
+}
+
+#[test]
+fn a_dam_break_pushes_a_body_downstream() {
+    let (mut fluid, mut coupling) = tank(
+        0.0125,
+        [1.6, 0.6, 0.4],
+        Aabb::new([0.0; 3], [0.4, 0.4, 0.4]),
+    );
+    let (hx, hy, hz) = (0.05_f32, 0.05_f32, 0.1_f32);
+    let x0 = 1.0_f32;
+    let (handle, _) = coupling.physics_mut().insert(
+        RigidBodyBuilder::dynamic().translation(Vector::new(x0, hy, 0.2)),
+        ColliderBuilder::cuboid(hx, hy, hz).density(400.0),
+    );
+    coupling
+        .add_body(&mut fluid, "box", handle)
+        .expect("coupled");
+    coupling.add_domain_walls(&fluid);
+    let mut worst = 0.0f32;
+    let mut push = 0.0f32;
+    while fluid.time() < 1.0 - 1e-9 {
+        coupling.advance_frame(&mut fluid).expect("stable");
+        worst = worst.max(deepest_past_layer(&fluid, &coupling, 0));
+        push = push.max(coupling.bodies()[0].fluid_force().x);
+    }
+    let x = coupling.physics().bodies[handle].translation().x;
+    println!(
+        "box moved {:.3} m downstream; largest push {push:.2} N; deepest {worst:.4} m",
+        x - x0
+    );
+    assert!(push > 0.0);
+    assert!(x - x0 > 0.1, "the box moved only {} m", x - x0);
+    assert!(x + hx <= 1.6 + 1e-3, "the box left the tank: x = {x}");
+    assert!(
+        worst == 0.0,
+        "fluid got {worst} m past the box's boundary layer"
+    );
+}
+
+#[test]
+fn a_fast_falling_body_does_not_let_fluid_through() {
+    let r = 0.0125_f32;
+    let mut config = Config::new(r, Aabb::new([0.0; 3], [0.6, 1.0, 0.6]));
+    config.fluid.push(Aabb::new([0.0; 3], [0.6, 0.2, 0.6]));
+    // Ten times the impact speed, as for any fluid speed (scheme.md §1).
+    config.speed_of_sound = Some(60.0);
+    config.frame_interval = Some(0.01);
+    let mut fluid = World::new(config).expect("valid");
+    let mut coupling = Coupling::new(PhysicsWorld::new(), &fluid);
+    let (handle, _) = coupling.physics_mut().insert(
+        RigidBodyBuilder::dynamic()
+            .translation(Vector::new(0.3, 0.6, 0.3))
+            .linvel(Vector::new(0.0, -5.0, 0.0)),
+        ColliderBuilder::ball(0.07).density(3000.0),
+    );
+    coupling
+        .add_body(&mut fluid, "ball", handle)
+        .expect("coupled");
+    coupling.add_domain_walls(&fluid);
+    let mut worst = 0.0f32;
+    let mut fastest = 0.0f32;
+    while fluid.time() < 0.3 - 1e-9 {
+        let info = coupling.step(&mut fluid).expect("stable");
+        fastest = fastest.max(info.v_max);
+        worst = worst.max(deepest_past_layer(&fluid, &coupling, 0));
+    }
+    let y = coupling.physics().bodies[handle].translation().y;
+    println!("ball at {y:.3} m after hitting at up to {fastest:.2} m/s; deepest {worst:.4} m");
+    assert!(fastest > 5.0);
+    assert!(y < 0.2 - 0.07, "the ball did not go under: y = {y}");
+    assert!(
+        worst == 0.0,
+        "fluid got {worst} m past the ball's boundary layer"
+    );
+}
+
+#[test]
+fn a_paddle_sweeps_fluid_without_letting_it_through() {
+    let (mut fluid, mut coupling) = tank(
+        0.0125,
+        [1.0, 0.5, 0.3],
+        Aabb::new([0.0; 3], [1.0, 0.2, 0.3]),
+    );
+    let (handle, _) = coupling.physics_mut().insert(
+        RigidBodyBuilder::kinematic_velocity_based()
+            .translation(Vector::new(0.2, 0.2, 0.15))
+            .linvel(Vector::new(1.5, 0.0, 0.0)),
+        ColliderBuilder::cuboid(0.03, 0.2, 0.13),
+    );
+    coupling
+        .add_body(&mut fluid, "paddle", handle)
+        .expect("coupled");
+    let mut worst = 0.0f32;
+    while fluid.time() < 0.3 - 1e-9 {
+        coupling.advance_frame(&mut fluid).expect("stable");
+        worst = worst.max(deepest_past_layer(&fluid, &coupling, 0));
+    }
+    let x = coupling.physics().bodies[handle].translation().x;
+    println!("paddle at {x:.3} m; deepest {worst:.4} m");
+    assert!((x - (0.2 + 1.5 * 0.3)).abs() < 1e-3);
+    assert!(
+        worst == 0.0,
+        "fluid got {worst} m past the paddle's boundary layer"
+    );
+}
+
+#[test]
+fn a_body_placed_in_the_fluid_does_not_blow_it_up() {
+    // The same pool with and without a box placed half under water from the start (at its
+    // equilibrium for ρ_b = ρ0/2): the box must add no blast to the pool's own start-up
+    // transient (the column settling under gravity from uniform density).
+    let run = |with_box: bool| {
+        let (mut fluid, mut coupling) = tank(
+            0.0125,
+            [0.6, 0.5, 0.6],
+            Aabb::new([0.0; 3], [0.6, 0.25, 0.6]),
+        );
+        let before = fluid.positions().len();
+        if with_box {
+            let (handle, _) = coupling.physics_mut().insert(
+                RigidBodyBuilder::dynamic().translation(Vector::new(0.3, 0.25, 0.3)),
+                ColliderBuilder::cuboid(0.1, 0.06, 0.1).density(500.0),
+            );
+            coupling
+                .add_body(&mut fluid, "box", handle)
+                .expect("coupled");
+            coupling.add_domain_walls(&fluid);
+        }
+        let removed = before - fluid.positions().len();
+        let (mut fastest, mut densest) = (0.0f32, 0.0f32);
+        while fluid.time() < 0.5 - 1e-9 {
+            let info = coupling.step(&mut fluid).expect("stable");
+            densest = densest.max(info.max_density_error);
+            let v = fluid
+                .velocities()
+                .iter()
+                .map(|v| v.norm())
+                .fold(0.0, f32::max);
+            fastest = fastest.max(v);
+        }
+        println!(
+            "box {with_box}: removed {removed}; fastest {fastest:.3} m/s; density error up to {:.2}%",
+            100.0 * densest
+        );
+        (removed, fastest, densest)
+    };
+    let (_, calm_speed, calm_density) = run(false);
+    let (removed, fastest, densest) = run(true);
+    // The particles where the box is: 0.2 × 0.06 × 0.2 m³ below the surface is 154 lattice
+    // sites, and those within a radius of its faces.
+    assert!((154..400).contains(&removed), "{removed} particles removed");
+    // Overlapping particles would be thrown out at a fair fraction of the speed of sound
+    // (~22 m/s here). Without them the fluid only settles around the box as it finds its
+    // hydrostatic pressure: slower than a fall through the box's draft, √(2·g·0.06 m).
+    let settling = (2.0 * 9.81 * 0.06f32).sqrt();
+    assert!(
+        fastest < settling,
+        "fluid reached {fastest} m/s (the pool alone: {calm_speed}; bound {settling})"
+    );
+    assert!(
+        densest < calm_density + 0.02,
+        "density error reached {densest} (the pool alone: {calm_density})"
+    );
+}
