@@ -1,7 +1,7 @@
 //! `sph bench`: the reference dam break for a fixed number of steps, timed phase by phase.
 
 use crate::frames::{FrameSteps, frame_of};
-use crate::scenes::reference_dam_break;
+use crate::presets::reference_dam_break_config as reference_dam_break;
 use anyhow::Result;
 use sph_core::{PhaseTimes, World};
 use sph_diffuse::{DiffuseConfig, DiffuseSystem, FluidState, Range};
@@ -72,7 +72,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// there are as many diffuse as fluid particles, then times `steps` steps of each part with
 /// the paper's emission rate.
 fn diffuse_cost(particle_radius: f32, steps: usize) -> Result<DiffuseCost> {
-    let mut world = World::new(reference_dam_break(particle_radius))?;
+    let mut world = World::new(reference_dam_break(particle_radius)?)?;
     let n = world.positions().len();
     let config = DiffuseConfig {
         k_max: 2000.0,
@@ -127,7 +127,7 @@ fn diffuse_cost(particle_radius: f32, steps: usize) -> Result<DiffuseCost> {
 /// The benchmark scene, cut into 30 frames/s so that runs with and without recording take
 /// the same steps.
 fn world(particle_radius: f32) -> Result<World> {
-    let mut config = reference_dam_break(particle_radius);
+    let mut config = reference_dam_break(particle_radius)?;
     config.frame_interval = Some(1.0 / 30.0);
     Ok(World::new(config)?)
 }
@@ -135,7 +135,7 @@ fn world(particle_radius: f32) -> Result<World> {
 /// Runs `steps` steps twice, the second time recording every frame on the recorder's thread.
 fn recording_cost(particle_radius: f32, steps: usize, wall_without: f64) -> Result<RecordingCost> {
     let mut world = world(particle_radius)?;
-    let config = reference_dam_break(particle_radius);
+    let config = reference_dam_break(particle_radius)?;
     let domain = (config.domain.min, config.domain.max);
     let path = std::env::temp_dir().join(format!("sph-bench-{}.mcap", std::process::id()));
     let scene = SceneMeta {

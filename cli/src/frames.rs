@@ -14,6 +14,8 @@ use std::time::Duration;
 pub struct FrameSteps {
     pub fluid: Vec<StepInfo>,
     pub diffuse: Vec<DiffuseStepStats>,
+    /// Time of the rigid-body half of the steps.
+    pub rigid: Duration,
 }
 
 fn ms(d: Duration) -> f64 {
@@ -99,6 +101,7 @@ pub fn frame_of(
             density: total(|s| s.times.density),
             forces: total(|s| s.times.forces),
             integration: total(|s| s.times.integration),
+            rigid_coupling: ms(steps.rigid),
             recording: ms(handoff),
             ..Default::default()
         },

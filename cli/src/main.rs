@@ -1,15 +1,17 @@
 //! `sph`: runs scenes to MCAP recordings, inspects and repairs recordings, and benchmarks.
 
 mod bench;
+mod checkpoint;
 mod frames;
 mod inspect;
 mod offline;
+mod presets;
 mod run;
-mod scenes;
+mod scene;
+mod sim;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use sph_io::FluidFields;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -29,36 +31,57 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run a scene and record every frame to MCAP (Foxglove plays it as it is).
+    /// Run a scene — a preset or a TOML scene file — and record every frame to MCAP
+    /// (Foxglove plays it as it is).
     Run {
-        /// The scene: `dam-break` (the reference 4 × 3 × 1.5 m tank).
-        scene: String,
-        /// Fluid particle radius in metres.
-        #[arg(long, default_value_t = 0.0125)]
-        particle_radius: f32,
-        /// Simulated seconds.
-        #[arg(long, default_value_t = 1.0)]
-        duration: f64,
-        /// Output frames per simulated second.
-        #[arg(long, default_value_t = 30.0)]
-        fps: f64,
-        /// The recording (default `out/<scene>.mcap`).
+        /// A preset (`sph scene` lists them) or a scene file (`.toml`).
+        scene: Option<String>,
+        /// Continue the run a checkpoint was written from (give no scene).
+        #[arg(long, value_name = "CHECKPOINT")]
+        resume: Option<PathBuf>,
+        /// Particle size of a preset: `default` (a few minutes on 2 cores) or `paper`.
+        #[arg(long, default_value = "default")]
+        resolution: String,
+        /// Fluid particle radius in metres (overrides the scene).
+        #[arg(long)]
+        particle_radius: Option<f32>,
+        /// Simulated seconds (overrides the scene).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Frames per simulated second (overrides the scene).
+        #[arg(long)]
+        fps: Option<f64>,
+        /// The recording (default: the scene's `output.path`, else `out/<scene>.mcap`).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Fluid fields to record besides positions: any of `velocity,density,pressure`.
-        #[arg(long, default_value = "position,velocity,density,pressure")]
-        fields: String,
+        /// Fluid fields to record: any of `position,velocity,density,pressure`.
+        #[arg(long)]
+        fields: Option<String>,
         /// Also write each frame as a binary PLY point cloud into this folder.
         #[arg(long)]
         ply: Option<PathBuf>,
         /// Write a JSON report of the run (per-frame counts and first points) here.
         #[arg(long)]
         report: Option<PathBuf>,
-        /// Print nothing but errors.
+        /// Print nothing but errors (no progress bar, no summary).
         #[arg(long)]
         quiet: bool,
+        /// Write a checkpoint every N recorded frames (0: only when interrupted).
+        #[arg(long, default_value_t = 30)]
+        checkpoint_every: u64,
+        /// The checkpoint file (default: the recording's path with `.ckpt`).
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
         #[command(flatten)]
         diffuse: DiffuseArgs,
+    },
+    /// Print a preset as a TOML scene file to start from; with no preset, list them.
+    Scene {
+        /// The preset.
+        preset: Option<String>,
+        /// Particle size: `default` or `paper`.
+        #[arg(long, default_value = "default")]
+        resolution: String,
     },
     /// Re-run the diffuse pass over a recorded fluid, without re-simulating it, and write a
     /// new recording with the new `/diffuse` channel.
@@ -108,24 +131,25 @@ enum Command {
     },
 }
 
-/// The diffuse pass's main parameters (defaults: the paper's scene 2).
-#[derive(clap::Args)]
-struct DiffuseArgs {
+/// The diffuse pass's main parameters, each overriding the scene's `[diffuse]` (or, for
+/// `sph diffuse`, the paper's scene-2 constants).
+#[derive(clap::Args, Default)]
+pub struct DiffuseArgs {
     /// Generation rule: `entropy` (the paper), `wave-crest` (Ihmsen 2012) or `none`.
-    #[arg(long, default_value = "entropy")]
-    diffuse_rule: String,
+    #[arg(long)]
+    diffuse_rule: Option<String>,
     /// Sampling frequency k_max (1/s).
-    #[arg(long, default_value_t = 30.0)]
-    k_max: f32,
+    #[arg(long)]
+    k_max: Option<f32>,
     /// Most live diffuse particles.
-    #[arg(long, default_value_t = 650_000)]
-    diffuse_cap: usize,
+    #[arg(long)]
+    diffuse_cap: Option<usize>,
     /// Kinetic-energy thresholds φE min,max (J/kg).
-    #[arg(long, default_value = "2,7")]
-    energy: String,
+    #[arg(long)]
+    energy: Option<String>,
     /// Velocity-difference thresholds φv min,max.
-    #[arg(long, default_value = "1.5,5")]
-    velocity_difference: String,
+    #[arg(long)]
+    velocity_difference: Option<String>,
     /// Advect every diffuse particle as spray (the paper's Figure 11 baseline).
     #[arg(long)]
     no_coupling: bool,
@@ -133,19 +157,42 @@ struct DiffuseArgs {
     #[arg(long)]
     time_two_way: bool,
     /// Seed of the diffuse random numbers.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[arg(long)]
+    seed: Option<u64>,
 }
 
 impl DiffuseArgs {
-    fn config(&self) -> Result<Option<sph_diffuse::DiffuseConfig>> {
-        use sph_diffuse::{DiffuseConfig, Range, Rule};
-        let rule = match self.diffuse_rule.as_str() {
-            "entropy" => Rule::Entropy,
-            "wave-crest" => Rule::WaveCrest,
-            "none" => return Ok(None),
-            other => bail!("--diffuse-rule: unknown rule `{other}` (entropy, wave-crest, none)"),
-        };
+    /// Whether any flag was given.
+    pub fn any(&self) -> bool {
+        self.diffuse_rule.is_some()
+            || self.k_max.is_some()
+            || self.diffuse_cap.is_some()
+            || self.energy.is_some()
+            || self.velocity_difference.is_some()
+            || self.no_coupling
+            || self.time_two_way
+            || self.seed.is_some()
+    }
+
+    fn rule(&self) -> Result<Option<sph_diffuse::Rule>> {
+        use sph_diffuse::Rule;
+        Ok(match self.diffuse_rule.as_deref() {
+            None => None,
+            Some("entropy") => Some(Rule::Entropy),
+            Some("wave-crest") => Some(Rule::WaveCrest),
+            Some("none") => Some(Rule::None),
+            Some(other) => {
+                bail!("--diffuse-rule: unknown rule `{other}` (entropy, wave-crest, none)")
+            }
+        })
+    }
+
+    /// `base` with the flags applied; `None` for `--diffuse-rule none`.
+    fn config(
+        &self,
+        base: sph_diffuse::DiffuseConfig,
+    ) -> Result<Option<sph_diffuse::DiffuseConfig>> {
+        use sph_diffuse::{Range, Rule};
         let range = |flag: &str, s: &str| -> Result<Range> {
             let v: Vec<f32> = s
                 .split(',')
@@ -157,19 +204,56 @@ impl DiffuseArgs {
                 _ => bail!("{flag}: expected `min,max`, got `{s}`"),
             }
         };
-        let config = DiffuseConfig {
-            rule,
-            k_max: self.k_max,
-            cap: self.diffuse_cap,
-            kinetic_energy: range("--energy", &self.energy)?,
-            velocity_difference: range("--velocity-difference", &self.velocity_difference)?,
-            coupling: !self.no_coupling,
-            time_two_way: self.time_two_way,
-            seed: self.seed,
-            ..Default::default()
+        let mut c = base;
+        if let Some(rule) = self.rule()? {
+            if rule == Rule::None {
+                return Ok(None);
+            }
+            c.rule = rule;
+        }
+        if let Some(k) = self.k_max {
+            c.k_max = k;
+        }
+        if let Some(n) = self.diffuse_cap {
+            c.cap = n;
+        }
+        if let Some(e) = &self.energy {
+            c.kinetic_energy = range("--energy", e)?;
+        }
+        if let Some(v) = &self.velocity_difference {
+            c.velocity_difference = range("--velocity-difference", v)?;
+        }
+        if self.no_coupling {
+            c.coupling = false;
+        }
+        if self.time_two_way {
+            c.time_two_way = true;
+        }
+        if let Some(s) = self.seed {
+            c.seed = s;
+        }
+        c.validate()
+            .map_err(|e| anyhow::anyhow!("diffuse flags: {e}"))?;
+        Ok(Some(c))
+    }
+
+    /// Applies the flags to a scene's `[diffuse]` table, adding one if a flag needs it.
+    pub fn apply_to(&self, scene: &mut scene::Scene) -> Result<()> {
+        if !self.any() {
+            return Ok(());
+        }
+        let base = match &scene.diffuse {
+            Some(d) => d
+                .config()
+                .map_err(|e| anyhow::anyhow!("`{}`: {}", e.key, e.reason))?,
+            None => None,
         };
-        config.validate()?;
-        Ok(Some(config))
+        if base.is_none() && self.rule()?.is_none() {
+            bail!("the scene has no diffuse pass: give --diffuse-rule to add one");
+        }
+        let config = self.config(base.unwrap_or_default())?;
+        scene.diffuse = Some(scene::Diffuse::from_config(config.as_ref()));
+        Ok(())
     }
 }
 
@@ -181,6 +265,14 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::from(2)
         }
+    }
+}
+
+fn paper_resolution(s: &str) -> Result<bool> {
+    match s {
+        "default" => Ok(false),
+        "paper" => Ok(true),
+        other => bail!("--resolution: `{other}` is neither `default` nor `paper`"),
     }
 }
 
@@ -197,6 +289,8 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Run {
             scene,
+            resume,
+            resolution,
             particle_radius,
             duration,
             fps,
@@ -205,13 +299,14 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             ply,
             report,
             quiet,
+            checkpoint_every,
+            checkpoint,
             diffuse,
         } => {
-            let diffuse = diffuse.config()?;
-            let fields =
-                FluidFields::parse(&fields).map_err(|e| anyhow::anyhow!("--fields: {e}"))?;
             let outcome = run::run(run::RunOptions {
                 scene,
+                resume,
+                paper_resolution: paper_resolution(&resolution)?,
                 particle_radius,
                 duration,
                 fps,
@@ -220,6 +315,8 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                 ply,
                 report,
                 quiet,
+                checkpoint_every,
+                checkpoint,
                 diffuse,
             })?;
             Ok(match outcome {
@@ -228,12 +325,34 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                 run::Outcome::Interrupted => ExitCode::from(130),
             })
         }
+        Command::Scene { preset, resolution } => {
+            let paper = paper_resolution(&resolution)?;
+            match preset {
+                None => {
+                    for p in presets::PRESETS {
+                        println!("{:<20} {}", p.name, p.about);
+                    }
+                }
+                Some(name) => {
+                    let p = presets::find(&name).ok_or_else(|| {
+                        anyhow::anyhow!("unknown preset `{name}` (known: {})", presets::names())
+                    })?;
+                    let r = if paper {
+                        p.paper_radius
+                    } else {
+                        p.default_radius
+                    };
+                    print!("# {}: {}\n{}", p.name, p.about, p.scene(r).to_toml());
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Diffuse {
             input,
             output,
             diffuse,
         } => {
-            let Some(config) = diffuse.config()? else {
+            let Some(config) = offline::rerun_config(&input, &diffuse)? else {
                 bail!("--diffuse-rule none: there is nothing to re-run");
             };
             crate::offline::rerun(&input, &output, config).map(|_| ExitCode::SUCCESS)

@@ -4,43 +4,117 @@
 //! generation rates are computed once and the diffuse particles are stepped as many times as
 //! the fluid stepped in that interval (`/stats.steps`), so per-step constants such as `k_cp`
 //! act as they do in a live run. What differs from a live run is that the fluid is held at
-//! the frame's state through the interval.
+//! the frame's state through the interval. Bodies are rebuilt from `/bodies`: each recorded
+//! shape sampled as the live run samples it, at the frame's pose, so diffuse particles are
+//! kept out of them as they were live.
 
+use crate::DiffuseArgs;
 use crate::frames::{add_diffuse_stats, diffuse_frame};
+use crate::scene::{Diffuse, Scene};
 use anyhow::{Context, Result, bail};
+use rapier3d::math::{Pose, Rotation, Vector};
+use rapier3d::parry::shape::SharedShape;
 use sph_core::nalgebra::Vector3;
 use sph_core::{CubicSpline, Grid, NeighborCells};
-use sph_diffuse::{DiffuseConfig, DiffuseSystem, FluidState};
-use sph_io::{RecordOptions, Recorder, Recording, SceneMeta};
+use sph_diffuse::{DiffuseConfig, DiffuseSystem, FluidState, Obstacles};
+use sph_io::{RecordOptions, Recorder, Recording, SceneMeta, Shape};
+use sph_rigid_couple::{Sampling, sample_shape};
+use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
 
-pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
-    let recording = Recording::open(input)?;
-    let scene = recording
+/// A recorded body's boundary particles in its own frame.
+fn sample_recorded(shape: &Shape, sampling: &Sampling) -> Result<Vec<Vector3<f32>>> {
+    let shape = match shape {
+        Shape::Ball { radius } => SharedShape::ball(*radius),
+        Shape::Cuboid { half_extents: h } => SharedShape::cuboid(h[0], h[1], h[2]),
+        Shape::Cylinder {
+            half_height,
+            radius,
+        } => SharedShape::cylinder(*half_height, *radius),
+        Shape::Cone {
+            half_height,
+            radius,
+        } => SharedShape::cone(*half_height, *radius),
+        Shape::Capsule {
+            half_height,
+            radius,
+        } => SharedShape::capsule_y(*half_height, *radius),
+        Shape::Mesh {
+            vertices,
+            triangles,
+        } => SharedShape::trimesh(
+            vertices.iter().map(|&v| Vector::from(v)).collect(),
+            triangles.clone(),
+        )
+        .map_err(|e| anyhow::anyhow!("its recorded mesh: {e}"))?,
+    };
+    Ok(sample_shape(shape.as_ref(), sampling)?
+        .into_iter()
+        .map(|p| Vector3::new(p.x, p.y, p.z))
+        .collect())
+}
+
+/// The scene a recording was made from, as a scene file.
+pub fn recorded_scene(input: &Path, recording: &Recording) -> Result<Scene> {
+    let meta = recording
         .scene()
         .with_context(|| format!("{}: no scene record", input.display()))?;
-    let stored: serde_json::Value = serde_json::from_str(&scene.config)
-        .with_context(|| format!("{}: the scene record is not JSON", input.display()))?;
-    let fluid_config: sph_core::Config = serde_json::from_value(stored["fluid"].clone())
-        .with_context(|| {
-            format!(
-                "{}: the scene record holds no fluid configuration",
-                input.display()
-            )
-        })?;
+    Scene::parse(
+        &meta.config,
+        &format!("{} (its scene record)", input.display()),
+    )
+}
+
+/// `flags` over the recorded scene's own diffuse parameters (or the defaults, if it had
+/// none); `None` for `--diffuse-rule none`.
+pub fn rerun_config(input: &Path, flags: &DiffuseArgs) -> Result<Option<DiffuseConfig>> {
+    let recording = Recording::open(input)?;
+    let mut scene = recorded_scene(input, &recording)?;
+    let base = match &scene.diffuse {
+        Some(d) => d
+            .config()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", input.display()))?,
+        None => None,
+    };
+    scene.diffuse = Some(Diffuse::from_config(Some(&base.unwrap_or_default())));
+    flags.apply_to(&mut scene)?;
+    let config = scene
+        .diffuse
+        .as_ref()
+        .expect("set above")
+        .config()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(config)
+}
+
+pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
+    let recording = Recording::open(input)?;
+    let mut scene = recorded_scene(input, &recording)?;
+    let fluid_config = scene
+        .resolve("recording", Path::new("."))
+        .map_err(|e| anyhow::anyhow!("{} (its scene record): {e}", input.display()))?
+        .fluid;
     let h = fluid_config.support();
     let r = fluid_config.particle_radius;
     let d = 2.0 * r;
+    let kernel = CubicSpline::new(h);
+    let sampling = Sampling {
+        spacing: d,
+        inset: sph_core::rest_distance(&kernel, d) - r,
+    };
+    scene.diffuse = Some(Diffuse::from_config(Some(&config)));
     let new_scene = SceneMeta {
-        name: scene.name.clone(),
-        config: serde_json::to_string_pretty(&serde_json::json!({
-            "fluid": &fluid_config,
-            "diffuse": &config,
-            "diffuse_rerun_of": input,
-        }))?,
+        name: recording.scene().map(|s| s.name).unwrap_or_default(),
+        config: format!(
+            "# The diffuse pass re-run over the fluid of {}\n{}",
+            input.display(),
+            scene.to_toml()
+        ),
         program_version: env!("CARGO_PKG_VERSION").to_string(),
     };
+    // Each body's boundary particles in its own frame, sampled once.
+    let mut body_points: HashMap<String, Vec<Vector3<f32>>> = HashMap::new();
     let mut system = DiffuseSystem::new(config)?;
     let tmp = output.with_extension("mcap.partial");
     let start = Instant::now();
@@ -48,6 +122,8 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
         let mut out = Recorder::create(&tmp, &new_scene, RecordOptions::default())?;
         let mut grid = Grid::new(h);
         let mut cells = NeighborCells::default();
+        let mut obstacle_grid = Grid::new(h);
+        let mut obstacles: Vec<Vector3<f32>> = Vec::new();
         let mut previous: Option<f64> = None;
         let mut frames = 0;
         for frame in recording.frames() {
@@ -66,6 +142,20 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
                 velocities.iter().map(|v| Vector3::from(*v)).collect();
             grid.build(&positions);
             grid.neighbor_cells(&grid, &mut cells);
+            obstacles.clear();
+            for b in &f.bodies {
+                if !body_points.contains_key(&b.name) {
+                    let points = sample_recorded(&b.shape, &sampling)
+                        .with_context(|| format!("body `{}`", b.name))?;
+                    body_points.insert(b.name.clone(), points);
+                }
+                let pose = Pose::from_parts(b.position.into(), Rotation::from_array(b.rotation));
+                obstacles.extend(body_points[&b.name].iter().map(|p| {
+                    let q = pose.transform_point(Vector::new(p.x, p.y, p.z));
+                    Vector3::new(q.x, q.y, q.z)
+                }));
+            }
+            obstacle_grid.build(&obstacles);
             let state = FluidState {
                 positions: &positions,
                 velocities: &velocities,
@@ -78,7 +168,10 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
                 particle_mass: fluid_config.rest_density * d * d * d,
                 gravity: Vector3::from(fluid_config.gravity),
                 domain: fluid_config.domain,
-                obstacles: None,
+                obstacles: (!obstacles.is_empty()).then_some(Obstacles {
+                    grid: &obstacle_grid,
+                    positions: &obstacles,
+                }),
             };
             let mut steps = Vec::new();
             if let Some(t0) = previous {

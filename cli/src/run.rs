@@ -1,30 +1,40 @@
-//! `sph run`: steps a scene frame by frame and records every frame to MCAP.
+//! `sph run`: builds a scene (a preset or a TOML file), steps it frame by frame, records every
+//! frame to MCAP, shows progress, writes checkpoints, and resumes from one.
 
-use crate::frames::{FrameSteps, frame_of};
-use anyhow::{Context, Result, bail};
-use sph_core::World;
-use sph_diffuse::{DiffuseConfig, DiffuseSystem, FluidState};
+use crate::DiffuseArgs;
+use crate::checkpoint::{self, Checkpoint, Settings};
+use crate::frames::FrameSteps;
+use crate::scene::{Scene, SceneError, line_of};
+use crate::sim::Simulation;
+use anyhow::{Context, Result, anyhow, bail};
+use indicatif::{ProgressBar, ProgressStyle};
 use sph_io::{
-    BackgroundRecorder, FluidFields, Frame, RecordOptions, RecordSummary, Recorder, SceneMeta,
+    BackgroundRecorder, FluidFields, Frame, RecordOptions, RecordSummary, Recorder, Recording,
+    SceneMeta,
 };
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// What to run and where to write it.
+/// What to run: the command line.
 pub struct RunOptions {
-    pub scene: String,
-    pub particle_radius: f32,
-    pub duration: f64,
-    pub fps: f64,
+    /// A preset name or a scene file; `None` with `resume`.
+    pub scene: Option<String>,
+    pub resume: Option<PathBuf>,
+    pub paper_resolution: bool,
+    pub particle_radius: Option<f32>,
+    pub duration: Option<f64>,
+    pub fps: Option<f64>,
     pub out: Option<PathBuf>,
-    pub fields: FluidFields,
+    pub fields: Option<String>,
     pub ply: Option<PathBuf>,
     pub report: Option<PathBuf>,
     pub quiet: bool,
-    /// The diffuse pass; `None` runs the fluid alone.
-    pub diffuse: Option<DiffuseConfig>,
+    pub checkpoint_every: u64,
+    pub checkpoint: Option<PathBuf>,
+    pub diffuse: DiffuseArgs,
 }
 
 /// How a run ended.
@@ -36,38 +46,137 @@ pub enum Outcome {
 /// Frames queued for the recording thread: a few frames' worth of memory at most.
 const QUEUE_FRAMES: usize = 2;
 
+/// A scene error with the file and line it points at.
+fn located(origin: &str, text: Option<&str>, e: SceneError) -> anyhow::Error {
+    match text.and_then(|t| line_of(t, &e.key)) {
+        Some(line) => anyhow!("{origin}:{line}: `{}`: {}", e.key, e.reason),
+        None => anyhow!("{origin}: `{}`: {}", e.key, e.reason),
+    }
+}
+
+/// The scene the options name, with the command line's overrides applied.
+fn load_scene(opts: &RunOptions, target: &str) -> Result<(Scene, String, PathBuf, Option<String>)> {
+    let is_file = target.ends_with(".toml") || Path::new(target).exists();
+    let (mut scene, name, base_dir, text) = if is_file {
+        let path = Path::new(target);
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read scene file {target}"))?;
+        let scene = Scene::parse(&text, target)?;
+        if opts.paper_resolution {
+            bail!(
+                "--resolution paper applies to presets; set `simulation.particle_radius` in {target}"
+            );
+        }
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "scene".into());
+        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        (scene, stem, dir, Some(text))
+    } else {
+        let preset = crate::presets::find(target).ok_or_else(|| {
+            anyhow!(
+                "unknown scene `{target}`: not a file, and not a preset ({})",
+                crate::presets::names()
+            )
+        })?;
+        let r = if opts.paper_resolution {
+            preset.paper_radius
+        } else {
+            preset.default_radius
+        };
+        (
+            preset.scene(r),
+            preset.name.to_string(),
+            PathBuf::from("."),
+            None,
+        )
+    };
+    if let Some(r) = opts.particle_radius {
+        scene.simulation.particle_radius = r;
+    }
+    if let Some(d) = opts.duration {
+        scene.simulation.duration = d;
+    }
+    if let Some(f) = opts.fps {
+        scene.simulation.fps = f;
+        scene.output.fps = None;
+    }
+    if let Some(o) = &opts.out {
+        scene.output.path = Some(o.clone());
+    }
+    if let Some(f) = &opts.fields {
+        scene.output.fields = Some(f.split(',').map(|s| s.trim().to_string()).collect());
+    }
+    opts.diffuse.apply_to(&mut scene)?;
+    Ok((scene, name, base_dir, text))
+}
+
 pub fn run(opts: RunOptions) -> Result<Outcome> {
-    let mut config = match opts.scene.as_str() {
-        "dam-break" => crate::scenes::reference_dam_break(opts.particle_radius),
-        other => bail!("unknown scene `{other}` (known: dam-break)"),
+    // Everything the user gave is checked, and the scene built, before any file is touched.
+    let (settings, resolved, mut sim, recorded) = match (&opts.resume, &opts.scene) {
+        (Some(_), Some(_)) => bail!("--resume continues a checkpoint's own scene: give no scene"),
+        (None, None) => bail!("give a scene (a preset or a .toml file) or --resume CHECKPOINT"),
+        (Some(path), None) => {
+            if opts.particle_radius.is_some()
+                || opts.duration.is_some()
+                || opts.fps.is_some()
+                || opts.out.is_some()
+                || opts.fields.is_some()
+                || opts.paper_resolution
+                || opts.diffuse.any()
+            {
+                bail!(
+                    "--resume continues the run as it was set up: only --quiet and --threads apply"
+                );
+            }
+            let ckpt = checkpoint::read(path)?;
+            let scene = Scene::parse(&ckpt.settings.scene_toml, "checkpoint")?;
+            let resolved = scene
+                .resolve(&ckpt.settings.default_name, &ckpt.settings.base_dir)
+                .map_err(|e| located("checkpoint", None, e))?;
+            let domain = (resolved.fluid.domain.min, resolved.fluid.domain.max);
+            let sim = Simulation::from_state(ckpt.sim, domain)
+                .with_context(|| format!("cannot restore {}", path.display()))?;
+            (ckpt.settings, resolved, sim, Some(ckpt.recorded))
+        }
+        (None, Some(target)) => {
+            let (scene, default_name, base_dir, text) = load_scene(&opts, target)?;
+            let origin = if text.is_some() {
+                target.as_str()
+            } else {
+                "preset"
+            };
+            let resolved = scene
+                .resolve(&default_name, &base_dir)
+                .map_err(|e| located(origin, text.as_deref(), e))?;
+            let sim =
+                Simulation::build(&resolved).map_err(|e| located(origin, text.as_deref(), e))?;
+            let checkpoint = opts
+                .checkpoint
+                .clone()
+                .unwrap_or_else(|| resolved.out.with_extension("ckpt"));
+            let settings = Settings {
+                scene_toml: scene.to_toml(),
+                default_name,
+                base_dir,
+                fields: fields_list(resolved.fields),
+                ply: opts.ply.clone(),
+                checkpoint_every: opts.checkpoint_every,
+                checkpoint,
+            };
+            (settings, resolved, sim, None)
+        }
     };
-    if !(opts.duration.is_finite() && opts.duration > 0.0) {
-        bail!("--duration must be positive, got {}", opts.duration);
-    }
-    if !(opts.fps.is_finite() && opts.fps > 0.0) {
-        bail!("--fps must be positive, got {}", opts.fps);
-    }
-    config.frame_interval = Some(1.0 / opts.fps);
-    let domain = (config.domain.min, config.domain.max);
-    let config_json = serde_json::to_string_pretty(&serde_json::json!({
-        "fluid": &config,
-        "diffuse": &opts.diffuse,
-    }))?;
-    // Everything the user gave is checked before any file is touched.
-    let mut world = World::new(config).context("invalid scene")?;
-    let mut diffuse = match &opts.diffuse {
-        Some(c) => Some(DiffuseSystem::new(c.clone())?),
-        None => None,
-    };
-    let frames = (opts.duration * opts.fps).round().max(1.0) as u64;
-    let out = opts
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("out").join(format!("{}.mcap", opts.scene)));
+    let out = resolved.out.clone();
+    let frames = ((resolved.duration * resolved.fluid.frame_interval.map_or(30.0, |i| 1.0 / i))
+        / resolved.record_every as f64)
+        .round()
+        .max(1.0) as u64;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    if let Some(dir) = &opts.ply {
+    if let Some(dir) = &settings.ply {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
     let stop = Arc::new(AtomicBool::new(false));
@@ -77,105 +186,226 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
             .context("cannot install the Ctrl-C handler")?;
     }
-
-    let scene = SceneMeta {
-        name: opts.scene.clone(),
-        config: config_json,
+    let meta = SceneMeta {
+        name: resolved.name.clone(),
+        config: settings.scene_toml.clone(),
         program_version: env!("CARGO_PKG_VERSION").to_string(),
     };
-    let recorder = Recorder::create(
-        &out,
-        &scene,
-        RecordOptions {
-            fields: opts.fields,
-            ..Default::default()
-        },
-    )?;
+    let record_options = RecordOptions {
+        fields: resolved.fields,
+        ..Default::default()
+    };
+    // A resumed run writes beside the recording and replaces it when done, so the recording
+    // on disk stays readable whatever happens to this run.
+    let partial = partial_path(&out);
+    let (recorder, first_frame) = match recorded {
+        None => (Recorder::create(&out, &meta, record_options)?, 0),
+        Some(k) => (
+            resume_recording(&out, &partial, k, &meta, record_options)?,
+            k + 1,
+        ),
+    };
+    let writing = if recorded.is_some() { &partial } else { &out };
     let mut recorder = BackgroundRecorder::spawn(recorder, QUEUE_FRAMES);
+    let interactive = !opts.quiet && std::io::stderr().is_terminal();
     if !opts.quiet {
+        let bodies = sim.coupling.bodies().len();
         println!(
-            "{}: {} fluid, {} boundary particles, c = {:.1} m/s, {frames} frames at {} fps → {}",
-            opts.scene,
-            world.positions().len(),
-            world.boundary().len(),
-            world.speed_of_sound(),
-            opts.fps,
+            "{}: {} fluid, {} boundary particles, {bodies} bodies, c = {:.1} m/s, {frames} \
+             frames at {:.4} s → {}",
+            resolved.name,
+            sim.fluid.positions().len(),
+            sim.fluid.boundary().len(),
+            sim.fluid.speed_of_sound(),
+            resolved.record_every as f64 * sim.fluid.config().frame_interval.unwrap_or(0.0),
             out.display()
         );
     }
+    let bar = if interactive {
+        let bar = ProgressBar::new(frames);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] frame {pos}/{len}  {msg}  ETA {eta}",
+            )
+            .expect("a valid template")
+            .progress_chars("=> "),
+        );
+        bar.set_position(first_frame.saturating_sub(1));
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
     let start = Instant::now();
     let mut report = Vec::new();
     let mut handoff = Duration::ZERO;
-    let first = frame_of(
-        &world,
-        &FrameSteps::default(),
-        diffuse.as_ref(),
-        domain,
-        0,
-        handoff,
-    );
-    report.push(report_entry(&first));
-    write_ply(&opts.ply, &first, 0)?;
-    handoff = recorder.send(first)?;
+    if first_frame == 0 {
+        let f = sim.frame(&FrameSteps::default(), 0, handoff);
+        report.push(report_entry(&f));
+        write_ply(&settings.ply, &f, 0)?;
+        handoff = recorder.send(f)?;
+    }
     let mut outcome = Outcome::Finished;
-    'frames: for frame in 1..=frames {
+    let mut last = first_frame.saturating_sub(1);
+    let mut steps_done = 0u64;
+    'frames: for frame in first_frame.max(1)..=frames {
         let mut steps = FrameSteps::default();
-        loop {
+        // Counted in the fluid's own frames, so a run resumed mid-frame ends where this one
+        // would have.
+        while sim.fluid.frames() < frame * resolved.record_every {
             if stop.load(Ordering::SeqCst) {
                 outcome = Outcome::Interrupted;
                 break 'frames;
             }
-            let info = world
-                .step()
+            sim.step(&mut steps)
                 .with_context(|| format!("simulation failed in frame {frame}"))?;
-            steps.fluid.push(info);
-            if let Some(d) = &mut diffuse {
-                steps
-                    .diffuse
-                    .push(d.step(&FluidState::of_world(&world), info.dt));
-            }
-            if info.ends_frame {
-                break;
-            }
+            steps_done += 1;
         }
         let t = Instant::now();
-        let f = frame_of(&world, &steps, diffuse.as_ref(), domain, frame, handoff);
+        let f = sim.frame(&steps, frame, handoff);
         report.push(report_entry(&f));
-        write_ply(&opts.ply, &f, frame)?;
-        if !opts.quiet {
-            let d = f.stats.diffuse;
-            println!(
-                "frame {frame:>5}/{frames}  t = {:.4} s  {:>4} steps  max density error {:.2}%  \
-                 diffuse {}/{}/{}  {:.1} s elapsed",
-                world.time(),
-                steps.fluid.len(),
-                100.0 * f.stats.max_density_error,
-                d.spray,
-                d.foam,
-                d.bubble,
-                start.elapsed().as_secs_f64()
-            );
-        }
+        write_ply(&settings.ply, &f, frame)?;
+        let d = f.stats.diffuse;
         recorder.send(f)?;
         handoff = t.elapsed();
+        last = frame;
+        let elapsed = start.elapsed().as_secs_f64();
+        bar.set_position(frame);
+        bar.set_message(format!(
+            "t {:.3} s  {:.0} steps/s  fluid {}  diffuse {}",
+            sim.fluid.time(),
+            steps_done as f64 / elapsed.max(1e-9),
+            sim.fluid.positions().len(),
+            d.spray + d.foam + d.bubble
+        ));
+        if !opts.quiet && !interactive && (frame % (frames / 10).max(1) == 0 || frame == frames) {
+            eprintln!(
+                "frame {frame}/{frames}  t = {:.3} s  {:.1} s elapsed  diffuse {}/{}/{}",
+                sim.fluid.time(),
+                elapsed,
+                d.spray,
+                d.foam,
+                d.bubble
+            );
+        }
+        if settings.checkpoint_every > 0 && frame % settings.checkpoint_every == 0 && frame < frames
+        {
+            recorder.sync()?;
+            save_checkpoint(&settings, &sim, frame)?;
+        }
     }
+    bar.finish_and_clear();
     let summary = recorder.finish().context("the recording failed")?;
+    if recorded.is_some() {
+        std::fs::rename(writing, &out)
+            .with_context(|| format!("cannot move {} to {}", writing.display(), out.display()))?;
+    }
     let wall = start.elapsed().as_secs_f64();
     if !opts.quiet {
-        print_summary(&world, &out, &summary, wall, opts.fields);
+        print_summary(&sim, &out, &summary, wall, steps_done, resolved.fields);
     }
     if let Some(path) = &opts.report {
         write_report(path, &out, &summary, &report)?;
     }
-    if let Outcome::Interrupted = outcome {
-        eprintln!(
-            "interrupted at t = {:.4} s: {} frames recorded, {} is complete",
-            world.time(),
-            summary.frames,
+    match outcome {
+        Outcome::Interrupted => {
+            // The state is mid-frame: the resumed run finishes that frame.
+            save_checkpoint(&settings, &sim, last)?;
+            eprintln!(
+                "interrupted at t = {:.4} s: {} frames recorded, {} is complete; \
+                 `sph run --resume {}` continues",
+                sim.fluid.time(),
+                summary.frames,
+                out.display(),
+                settings.checkpoint.display()
+            );
+        }
+        Outcome::Finished => {
+            if settings.checkpoint.exists() && settings.checkpoint_every > 0 {
+                std::fs::remove_file(&settings.checkpoint).ok();
+            }
+        }
+    }
+    Ok(outcome)
+}
+
+fn save_checkpoint(settings: &Settings, sim: &Simulation, recorded: u64) -> Result<()> {
+    checkpoint::write(
+        &settings.checkpoint,
+        &Checkpoint {
+            program_version: env!("CARGO_PKG_VERSION").to_string(),
+            settings: settings.clone(),
+            recorded,
+            sim: sim.state(),
+        },
+    )
+}
+
+fn partial_path(out: &Path) -> PathBuf {
+    let mut s = out.as_os_str().to_owned();
+    s.push(".partial");
+    PathBuf::from(s)
+}
+
+/// Intact frames of a recording (0 if it cannot be opened).
+fn intact_frames(path: &Path) -> u64 {
+    Recording::open(path)
+        .map(|r| r.frames().take_while(Result::is_ok).count() as u64)
+        .unwrap_or(0)
+}
+
+/// A recorder for a resumed run: frames `0..=k` copied from the recording (or from the
+/// partial file an earlier resumed run left, if that holds more), ready for frame `k + 1`.
+fn resume_recording(
+    out: &Path,
+    partial: &Path,
+    k: u64,
+    meta: &SceneMeta,
+    options: RecordOptions,
+) -> Result<Recorder> {
+    if partial.exists() {
+        if intact_frames(partial) > intact_frames(out) {
+            sph_io::repair(partial, out)
+                .with_context(|| format!("cannot recover {}", partial.display()))?;
+        }
+        std::fs::remove_file(partial).ok();
+    }
+    let source = Recording::open(out)
+        .with_context(|| format!("cannot continue the recording {}", out.display()))?;
+    let mut recorder = Recorder::create(partial, meta, options)?;
+    let mut copied = 0;
+    for frame in source.frames().take((k + 1) as usize) {
+        match frame {
+            Ok(f) => {
+                recorder.write_frame(&f)?;
+                copied += 1;
+            }
+            Err(_) => break,
+        }
+    }
+    if copied < k + 1 {
+        drop(recorder);
+        std::fs::remove_file(partial).ok();
+        bail!(
+            "{} holds {copied} intact frames but the checkpoint is at frame {k}: it cannot be \
+             continued",
             out.display()
         );
     }
-    Ok(outcome)
+    Ok(recorder)
+}
+
+fn fields_list(f: FluidFields) -> String {
+    let mut v = vec!["position"];
+    if f.velocity {
+        v.push("velocity");
+    }
+    if f.density {
+        v.push("density");
+    }
+    if f.pressure {
+        v.push("pressure");
+    }
+    v.join(",")
 }
 
 fn report_entry(f: &Frame) -> serde_json::Value {
@@ -185,6 +415,7 @@ fn report_entry(f: &Frame) -> serde_json::Value {
         "time_ns": f.time_ns,
         "fluid_count": fluid.positions.len(),
         "first_point": fluid.positions.first(),
+        "bodies": f.bodies.iter().map(|b| &b.name).collect::<Vec<_>>(),
     })
 }
 
@@ -232,14 +463,27 @@ fn write_ply(dir: &Option<PathBuf>, f: &Frame, frame: u64) -> Result<()> {
         .with_context(|| format!("cannot write {}", path.display()))
 }
 
-fn print_summary(world: &World, out: &Path, s: &RecordSummary, wall: f64, fields: FluidFields) {
+fn print_summary(
+    sim: &Simulation,
+    out: &Path,
+    s: &RecordSummary,
+    wall: f64,
+    steps: u64,
+    fields: FluidFields,
+) {
     let frames = s.frames.saturating_sub(1).max(1);
+    let diffuse = sim.diffuse.as_ref().map(|d| d.counts());
     println!(
-        "done: {} steps, {:.1} s wall, {:.2} s per frame, {} fluid particles",
-        world.steps(),
-        wall,
+        "done: {steps} steps in {wall:.1} s wall, {:.2} s per frame; {} fluid particles, {} \
+         diffuse (spray/foam/bubble {}), {} bodies",
         wall / frames as f64,
-        world.positions().len()
+        sim.fluid.positions().len(),
+        diffuse.map_or(0, |c| c.spray + c.foam + c.bubble),
+        diffuse.map_or("-".into(), |c| format!(
+            "{}/{}/{}",
+            c.spray, c.foam, c.bubble
+        )),
+        sim.coupling.bodies().len(),
     );
     println!(
         "recording: {} frames, {:.1} MB, {:.2} bytes per fluid point per frame ({} before \

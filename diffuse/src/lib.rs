@@ -62,6 +62,14 @@ pub struct DiffuseStepStats {
     pub two_way: Option<Duration>,
 }
 
+/// What [`DiffuseSystem::state`] returns; serialise it with any serde format.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct DiffuseState {
+    config: DiffuseConfig,
+    particles: DiffuseParticles,
+    steps: u64,
+}
+
 /// The diffuse particles of a run and the state of their generator.
 #[derive(Clone, Debug)]
 pub struct DiffuseSystem {
@@ -101,6 +109,30 @@ impl DiffuseSystem {
         config.validate()?;
         self.config = config;
         Ok(())
+    }
+
+    /// The state to checkpoint: configuration, live particles and the step counter that
+    /// keys the random numbers (the rest is scratch).
+    pub fn state(&self) -> DiffuseState {
+        DiffuseState {
+            config: self.config.clone(),
+            particles: self.particles.clone(),
+            steps: self.steps,
+        }
+    }
+
+    /// A system that continues from `state` exactly as the one it was taken from would.
+    pub fn from_state(state: DiffuseState) -> Result<Self, DiffuseConfigError> {
+        if !state.particles.is_consistent() {
+            return Err(DiffuseConfigError {
+                field: "state".into(),
+                reason: "particle columns of different lengths".into(),
+            });
+        }
+        let mut system = Self::new(state.config)?;
+        system.particles = state.particles;
+        system.steps = state.steps;
+        Ok(system)
     }
 
     /// The live particles.

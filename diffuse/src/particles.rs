@@ -3,7 +3,7 @@
 use sph_core::nalgebra::Vector3;
 
 /// Spray, foam or bubble (scheme.md §3).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[repr(u8)]
 pub enum Kind {
     /// Fewer than 6 fluid neighbours: ballistic.
@@ -15,7 +15,7 @@ pub enum Kind {
 }
 
 /// What became of a particle in the last advection.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Fate {
     /// Still live.
     Alive,
@@ -29,7 +29,7 @@ pub enum Fate {
 
 /// Live diffuse particles, column by column. 29 bytes each, plus one for the fate during a
 /// step: 10⁶ particles take 30 MB.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct DiffuseParticles {
     positions: Vec<Vector3<f32>>,
     velocities: Vec<Vector3<f32>>,
@@ -50,6 +50,15 @@ pub struct Removed {
 }
 
 impl DiffuseParticles {
+    /// Whether every column has one entry per particle.
+    pub(crate) fn is_consistent(&self) -> bool {
+        let n = self.positions.len();
+        self.velocities.len() == n
+            && self.lifetimes.len() == n
+            && self.kinds.len() == n
+            && self.fates.len() == n
+    }
+
     /// Number of live particles.
     pub fn len(&self) -> usize {
         self.positions.len()

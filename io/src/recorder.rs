@@ -285,19 +285,30 @@ impl Recorder {
 /// frames go through a queue of `capacity` frames, so memory stays bounded and the
 /// simulation waits when the disk cannot keep up.
 pub struct BackgroundRecorder {
-    sender: Option<mpsc::SyncSender<Frame>>,
+    sender: Option<mpsc::SyncSender<Message>>,
     thread: Option<JoinHandle<Result<RecordSummary, RecordError>>>,
+}
+
+enum Message {
+    Frame(Box<Frame>),
+    Sync(mpsc::SyncSender<()>),
 }
 
 impl BackgroundRecorder {
     /// Starts the writer thread.
     pub fn spawn(mut recorder: Recorder, capacity: usize) -> Self {
-        let (sender, receiver) = mpsc::sync_channel::<Frame>(capacity);
+        let (sender, receiver) = mpsc::sync_channel::<Message>(capacity);
         let thread = std::thread::Builder::new()
             .name("sph-recorder".into())
             .spawn(move || {
-                for frame in receiver {
-                    recorder.write_frame(&frame)?;
+                for message in receiver {
+                    match message {
+                        Message::Frame(frame) => recorder.write_frame(&frame)?,
+                        // Every frame before it is written and flushed: acknowledge.
+                        Message::Sync(ack) => {
+                            let _ = ack.send(());
+                        }
+                    }
                 }
                 recorder.finish()
             })
@@ -314,8 +325,22 @@ impl BackgroundRecorder {
     pub fn send(&mut self, frame: Frame) -> Result<Duration, RecordError> {
         let start = Instant::now();
         let sender = self.sender.as_ref().ok_or(RecordError::Stopped)?;
-        sender.send(frame).map_err(|_| RecordError::Stopped)?;
+        sender
+            .send(Message::Frame(Box::new(frame)))
+            .map_err(|_| RecordError::Stopped)?;
         Ok(start.elapsed())
+    }
+
+    /// Waits until every frame sent so far is written to the file (flushed to the operating
+    /// system, so it survives the process being killed): a checkpoint taken now never runs
+    /// ahead of the recording.
+    pub fn sync(&mut self) -> Result<(), RecordError> {
+        let sender = self.sender.as_ref().ok_or(RecordError::Stopped)?;
+        let (ack, done) = mpsc::sync_channel(1);
+        sender
+            .send(Message::Sync(ack))
+            .map_err(|_| RecordError::Stopped)?;
+        done.recv().map_err(|_| RecordError::Stopped)
     }
 
     /// Writes the queued frames and the summary, and joins the thread.

@@ -21,8 +21,9 @@
 //! fluid and enters the body in equal amounts each step.
 //!
 //! **[choice]** Rapier's gravity is set to the fluid's, so that one scene has one gravity.
-//! Fluid particles that a body overlaps when it is added (closer than one particle radius to
-//! its surface, or inside it) are removed: they stand where the solid is.
+//! Fluid particles that a body overlaps when it is added — inside it, closer than a particle
+//! radius to its surface, or closer than a particle diameter to one of its boundary particles
+//! — are removed: they stand where the solid is.
 
 use crate::CouplingError;
 use crate::sampling::{Sampling, sample_collider};
@@ -33,6 +34,7 @@ use sph_core::{BodyId, StepInfo, World};
 
 /// A Rapier body coupled to the fluid.
 #[derive(Clone, Debug)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct CoupledBody {
     name: String,
     handle: RigidBodyHandle,
@@ -102,10 +104,16 @@ impl CoupledBody {
 ///     coupling.step(&mut fluid).unwrap();
 /// }
 /// ```
+///
+/// With the `serde` feature a `Coupling` serialises whole (Rapier's world through its own
+/// snapshot support), so a checkpoint continues bit-identically.
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Coupling {
     physics: PhysicsWorld,
     bodies: Vec<CoupledBody>,
     max_rigid_step: f32,
+    #[cfg_attr(feature = "serde", serde(skip))]
+    rigid_time: std::time::Duration,
 }
 
 impl Coupling {
@@ -117,6 +125,7 @@ impl Coupling {
             physics,
             bodies: Vec::new(),
             max_rigid_step: 1.0 / 600.0,
+            rigid_time: std::time::Duration::ZERO,
         }
     }
 
@@ -223,8 +232,14 @@ impl Coupling {
             .iter()
             .map(|&p| to_na(pose.transform_point(p)))
             .collect();
-        // Fluid where the solid is would be compressed to an explosion: remove it.
+        // Fluid where the solid is would be compressed to an explosion: remove what lies
+        // inside or within a radius of the shape, and what is nearer one of its boundary
+        // particles than fluid particles are to each other (a part thinner than twice the
+        // inset is sampled as a sheet that may stand off its surface).
         let r = fluid.config().particle_radius;
+        let d = 2.0 * r;
+        let mut sample_grid = sph_core::Grid::new(d);
+        sample_grid.build(&world_points);
         let shapes: Vec<(Pose, SharedShape, rapier3d::parry::bounding_volume::Aabb)> = body
             .colliders()
             .iter()
@@ -238,9 +253,14 @@ impl Coupling {
         fluid
             .remove_fluid(|x| {
                 let p = Vector::new(x.x, x.y, x.z);
-                shapes.iter().any(|(pose, shape, aabb)| {
+                let near_shape = shapes.iter().any(|(pose, shape, aabb)| {
                     aabb.contains_local_point(p) && shape.distance_to_point(pose, p, true) < r
-                })
+                });
+                near_shape || {
+                    let mut near = false;
+                    sample_grid.for_each_neighbor(x, d, &world_points, |_, _| near = true);
+                    near
+                }
             })
             .map_err(|e| CouplingError::Body {
                 name: name.clone(),
@@ -306,6 +326,7 @@ impl Coupling {
     /// One coupled step (see the module documentation); returns the fluid's step.
     pub fn step(&mut self, fluid: &mut World) -> Result<StepInfo, CouplingError> {
         let info = fluid.step().map_err(CouplingError::Fluid)?;
+        let start = std::time::Instant::now();
         self.gather_forces(fluid);
         let substeps = (info.dt / self.max_rigid_step).ceil().max(1.0);
         self.physics.integration_parameters.dt = info.dt / substeps;
@@ -330,7 +351,14 @@ impl Coupling {
             self.move_particles(fluid, i);
         }
         fluid.refresh_boundary();
+        self.rigid_time = start.elapsed();
         Ok(info)
+    }
+
+    /// Wall-clock time of the rigid half of the last step: summing forces, Rapier, moving
+    /// the boundary particles and rebuilding the boundary grid over them.
+    pub fn last_rigid_time(&self) -> std::time::Duration {
+        self.rigid_time
     }
 
     /// Steps until the fluid's next output frame (needs its `frame_interval`).

@@ -19,10 +19,10 @@ use rayon::prelude::*;
 use std::ops::Range;
 
 /// Handle to one body's boundary particles in a [`Boundary`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub struct BodyId(pub usize);
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 struct Body {
     range: Range<usize>,
     movable: bool,
@@ -158,6 +158,31 @@ impl Boundary {
         &self.grid
     }
 
+    /// The particles and bodies without the grid (rebuilt from them), for a checkpoint.
+    pub(crate) fn state(&self) -> BoundaryState {
+        BoundaryState {
+            positions: self.positions.clone(),
+            velocities: self.velocities.clone(),
+            volumes: self.volumes.clone(),
+            bodies: self.bodies.clone(),
+        }
+    }
+
+    pub(crate) fn from_state(state: BoundaryState, cell_size: f32) -> Self {
+        let n = state.positions.len();
+        let mut b = Self {
+            positions: state.positions,
+            velocities: state.velocities,
+            volumes: state.volumes,
+            forces: vec![Vector3::zeros(); n],
+            bodies: state.bodies,
+            grid: Grid::new(cell_size),
+            dirty: true,
+        };
+        b.update_grid();
+        b
+    }
+
     /// Rebuilds the grid if a body moved or was added; returns whether it did.
     pub(crate) fn update_grid(&mut self) -> bool {
         if !self.dirty {
@@ -211,6 +236,27 @@ impl Boundary {
             &self.volumes,
             &mut self.forces,
         )
+    }
+}
+
+/// A boundary's particles and bodies, as a checkpoint holds them.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub(crate) struct BoundaryState {
+    positions: Vec<Vector3<f32>>,
+    velocities: Vec<Vector3<f32>>,
+    volumes: Vec<f32>,
+    bodies: Vec<Body>,
+}
+
+impl BoundaryState {
+    pub(crate) fn is_consistent(&self) -> bool {
+        let n = self.positions.len();
+        self.velocities.len() == n
+            && self.volumes.len() == n
+            && self
+                .bodies
+                .iter()
+                .all(|b| b.range.end <= n && b.range.start <= b.range.end)
     }
 }
 

@@ -25,4 +25,4 @@ pub use error::{ConfigError, StepError};
 pub use grid::{Grid, NeighborCells};
 pub use kernel::CubicSpline;
 pub use nalgebra;
-pub use world::{PhaseTimes, StepInfo, World, sample_block};
+pub use world::{PhaseTimes, StepInfo, World, WorldState, sample_block};

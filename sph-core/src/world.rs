@@ -1,6 +1,6 @@
 //! The fluid world: particles, boundary, and the step of Algorithm 1, lines 2–11.
 
-use crate::boundary::{BodyId, Boundary, rest_distance, sample_box_surface};
+use crate::boundary::{BodyId, Boundary, BoundaryState, rest_distance, sample_box_surface};
 use crate::grid::{Grid, NeighborCells};
 use crate::time_step::{cfl_time_step, cut_to_frame};
 use crate::wcsph::{self, MIN_CHUNK, Neighbourhood, Params};
@@ -114,7 +114,59 @@ pub fn sample_block(min: [f32; 3], max: [f32; 3], particle_radius: f32) -> Vec<V
     points
 }
 
+/// Everything a [`World`] needs to continue bit-identically: the configuration with its
+/// resolved speed of sound, the particles in their current (Z-sorted) order, the boundary,
+/// and the clock. Grids, densities and forces are rebuilt from these at the next step exactly
+/// as they would have been. Serialise it with any serde format.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct WorldState {
+    config: Config,
+    speed_of_sound: f32,
+    positions: Vec<Vector3<f32>>,
+    velocities: Vec<Vector3<f32>>,
+    boundary: BoundaryState,
+    time: f64,
+    steps: u64,
+    frames: u64,
+}
+
 impl World {
+    /// The state to checkpoint (see [`WorldState`]).
+    pub fn state(&self) -> WorldState {
+        WorldState {
+            config: self.config.clone(),
+            speed_of_sound: self.params.speed_of_sound,
+            positions: self.positions.clone(),
+            velocities: self.velocities.clone(),
+            boundary: self.boundary.state(),
+            time: self.time,
+            steps: self.steps,
+            frames: self.frames,
+        }
+    }
+
+    /// A world that continues from `state` exactly as the world it was taken from would.
+    pub fn from_state(state: WorldState) -> Result<Self, ConfigError> {
+        if state.velocities.len() != state.positions.len() || !state.boundary.is_consistent() {
+            return Err(ConfigError::new(
+                "state",
+                "particle arrays of different lengths",
+            ));
+        }
+        let mut config = state.config;
+        config.speed_of_sound = Some(state.speed_of_sound);
+        let mut world = Self::build(
+            config,
+            state.positions,
+            state.velocities,
+            Some(state.boundary),
+        )?;
+        world.time = state.time;
+        world.steps = state.steps;
+        world.frames = state.frames;
+        Ok(world)
+    }
+
     /// A world whose fluid fills the configuration's `fluid` blocks, at rest.
     pub fn new(config: Config) -> Result<Self, ConfigError> {
         config.validate()?;
@@ -139,6 +191,17 @@ impl World {
         config: Config,
         positions: Vec<Vector3<f32>>,
         velocities: Vec<Vector3<f32>>,
+    ) -> Result<Self, ConfigError> {
+        Self::build(config, positions, velocities, None)
+    }
+
+    /// A world over the given particles, in the given order when the boundary is `saved`
+    /// (a checkpoint), re-sorted along the Z-order curve otherwise.
+    fn build(
+        config: Config,
+        positions: Vec<Vector3<f32>>,
+        velocities: Vec<Vector3<f32>>,
+        saved: Option<BoundaryState>,
     ) -> Result<Self, ConfigError> {
         config.validate()?;
         if positions.is_empty() {
@@ -237,11 +300,15 @@ impl World {
             alpha_boundary: config.boundary_viscosity,
             gravity,
         };
-        let mut boundary = Boundary::new(h);
         // The walls sit outside the domain's faces so that fluid filling the domain up to its
         // faces starts at rest density; a particle past the wall layer has left the domain.
         let wall_offset = rest_distance(&kernel, d) - r;
-        if config.walls {
+        let resort = saved.is_none();
+        let mut boundary = match saved {
+            Some(state) => Boundary::from_state(state, h),
+            None => Boundary::new(h),
+        };
+        if config.walls && resort {
             let walls = sample_box_surface(
                 (domain_min.add_scalar(-wall_offset)).into(),
                 (domain_max.add_scalar(wall_offset)).into(),
@@ -275,7 +342,7 @@ impl World {
             frames: 0,
             failure: None,
         };
-        world.sort_and_rebuild(true);
+        world.sort_and_rebuild(resort);
         Ok(world)
     }
 

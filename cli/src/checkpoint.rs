@@ -1,0 +1,85 @@
+//! Checkpoints: the complete state of a run — fluid, bodies (Rapier's world through its serde
+//! snapshot), diffuse particles with their random-number counter — and the settings to
+//! continue it, so that a resumed run ends bit-identical to an uninterrupted one.
+//!
+//! File layout: the magic `SPHCKPT1`, the payload's length (u64, little-endian) and CRC-32
+//! (u32), then the payload: zstd-compressed postcard. Written under a temporary name, synced
+//! and renamed, so a checkpoint on disk is always whole.
+
+use crate::sim::SimulationState;
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+const MAGIC: &[u8; 8] = b"SPHCKPT1";
+
+/// How the run records, kept so that `--resume` continues it the same way.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Settings {
+    /// The scene after the command line's overrides, as TOML.
+    pub scene_toml: String,
+    /// The name used when the scene has none.
+    pub default_name: String,
+    /// Where the scene's relative paths are found.
+    pub base_dir: PathBuf,
+    pub fields: String,
+    pub ply: Option<PathBuf>,
+    pub checkpoint_every: u64,
+    pub checkpoint: PathBuf,
+}
+
+/// A run's state after its recorded frame `recorded`.
+#[derive(Serialize, Deserialize)]
+pub struct Checkpoint {
+    pub program_version: String,
+    pub settings: Settings,
+    pub recorded: u64,
+    pub sim: SimulationState,
+}
+
+pub fn write(path: &Path, checkpoint: &Checkpoint) -> Result<()> {
+    let payload = postcard::to_stdvec(checkpoint).context("cannot encode the checkpoint")?;
+    let compressed = zstd::encode_all(&payload[..], 3).context("cannot compress the checkpoint")?;
+    let tmp = path.with_extension("ckpt.writing");
+    let mut file =
+        std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+    file.write_all(MAGIC)?;
+    file.write_all(&(compressed.len() as u64).to_le_bytes())?;
+    file.write_all(&crc32fast::hash(&compressed).to_le_bytes())?;
+    file.write_all(&compressed)?;
+    file.sync_all()
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+}
+
+pub fn read(path: &Path) -> Result<Checkpoint> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let what = path.display();
+    if bytes.len() < 20 || &bytes[..8] != MAGIC {
+        bail!("{what} is not an sph checkpoint");
+    }
+    let len = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes"));
+    let crc = u32::from_le_bytes(bytes[16..20].try_into().expect("4 bytes"));
+    let payload = &bytes[20..];
+    if payload.len() as u64 != len {
+        bail!(
+            "{what} is truncated or damaged: {} payload bytes, the header says {len}",
+            payload.len()
+        );
+    }
+    if crc32fast::hash(payload) != crc {
+        bail!("{what} is damaged: its checksum does not match");
+    }
+    let raw = zstd::decode_all(payload).with_context(|| format!("{what} is damaged"))?;
+    let checkpoint: Checkpoint = postcard::from_bytes(&raw)
+        .with_context(|| format!("{what} was written by another version of sph or is damaged"))?;
+    if checkpoint.program_version != env!("CARGO_PKG_VERSION") {
+        bail!(
+            "{what} was written by sph {}; this is {}",
+            checkpoint.program_version,
+            env!("CARGO_PKG_VERSION")
+        );
+    }
+    Ok(checkpoint)
+}

@@ -1,0 +1,309 @@
+//! A scene running: the fluid, its coupled Rapier bodies and the diffuse pass, stepped
+//! together frame by frame, with what a checkpoint needs to continue bit-identically.
+
+use crate::frames::{FrameSteps, frame_of};
+use crate::scene::{Body, Resolved, SceneError, ShapeKind, config_key};
+use anyhow::Result;
+use rapier3d::math::{Pose, Rotation, Vector};
+use rapier3d::parry::shape::{SharedShape, TriMeshFlags};
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+use sph_core::{World, WorldState};
+use sph_diffuse::{DiffuseState, DiffuseSystem, FluidState};
+use sph_io::{BodyFrame, Frame, Shape};
+use sph_rigid_couple::Coupling;
+use std::f32::consts::TAU;
+use std::path::Path;
+use std::time::Duration;
+
+/// Fluid, bodies and diffuse material of one run.
+pub struct Simulation {
+    pub fluid: World,
+    pub coupling: Coupling,
+    pub diffuse: Option<DiffuseSystem>,
+    /// Each coupled body's shape as recorded, in [`Coupling::bodies`] order.
+    shapes: Vec<Shape>,
+    domain: ([f32; 3], [f32; 3]),
+}
+
+/// What a checkpoint holds of a [`Simulation`].
+#[derive(Serialize, Deserialize)]
+pub struct SimulationState {
+    fluid: WorldState,
+    coupling: Coupling,
+    diffuse: Option<DiffuseState>,
+    shapes: Vec<Shape>,
+}
+
+impl Simulation {
+    /// Builds the scene: the fluid, then each body sampled into it (removing the fluid it
+    /// overlaps), then the diffuse system.
+    pub fn build(scene: &Resolved) -> Result<Self, SceneError> {
+        let mut fluid = World::new(scene.fluid.clone())
+            .map_err(|e| SceneError::new(config_key(&e.field), e.reason))?;
+        let mut physics = PhysicsWorld::new();
+        // Rapier's tolerances scale with its length unit: tie them to the particle size so
+        // that contacts are as precise at every scene scale.
+        physics.integration_parameters.length_unit = 10.0 * scene.fluid.particle_radius;
+        let mut coupling = Coupling::new(physics, &fluid);
+        let mut shapes = Vec::new();
+        let spacing = 2.0 * scene.fluid.particle_radius;
+        for (k, body) in scene.bodies.iter().enumerate() {
+            let (shape, recorded) = collider_shape(body, spacing, &scene.base_dir)
+                .map_err(|e| SceneError::new(format!("body[{k}].{}", e.key), e.reason))?;
+            let rotation = euler_degrees(body.rotation);
+            let pose = Pose::from_parts(Vector::from(body.position), rotation);
+            let builder = if body.dynamic {
+                RigidBodyBuilder::dynamic().linvel(Vector::from(body.velocity))
+            } else {
+                RigidBodyBuilder::fixed()
+            };
+            let mut collider = ColliderBuilder::new(shape);
+            if let Some(d) = body.density {
+                collider = collider.density(d);
+            }
+            let (handle, _) = coupling.physics_mut().insert(builder.pose(pose), collider);
+            coupling
+                .add_body(&mut fluid, body.name.clone(), handle)
+                .map_err(|e| SceneError::new(format!("body[{k}]"), e.to_string()))?;
+            shapes.push(recorded);
+        }
+        if scene.bodies.iter().any(|b| b.dynamic) {
+            coupling.add_domain_walls(&fluid);
+        }
+        let diffuse = match &scene.diffuse {
+            Some(c) => Some(
+                DiffuseSystem::new(c.clone())
+                    .map_err(|e| SceneError::new(format!("diffuse.{}", e.field), e.reason))?,
+            ),
+            None => None,
+        };
+        let domain = (scene.fluid.domain.min, scene.fluid.domain.max);
+        Ok(Self {
+            fluid,
+            coupling,
+            diffuse,
+            shapes,
+            domain,
+        })
+    }
+
+    /// One step of fluid and bodies, then the diffuse pass over it (Algorithm 1).
+    pub fn step(&mut self, steps: &mut FrameSteps) -> Result<()> {
+        let info = self.coupling.step(&mut self.fluid)?;
+        steps.fluid.push(info);
+        steps.rigid += self.coupling.last_rigid_time();
+        if let Some(d) = &mut self.diffuse {
+            steps
+                .diffuse
+                .push(d.step(&FluidState::of_world(&self.fluid), info.dt));
+        }
+        Ok(())
+    }
+
+    /// The recorded frame `index`.
+    pub fn frame(&self, steps: &FrameSteps, index: u64, handoff: Duration) -> Frame {
+        let mut f = frame_of(
+            &self.fluid,
+            steps,
+            self.diffuse.as_ref(),
+            self.domain,
+            index,
+            handoff,
+        );
+        let physics = self.coupling.physics();
+        f.bodies = self
+            .coupling
+            .bodies()
+            .iter()
+            .zip(&self.shapes)
+            .map(|(b, shape)| {
+                let rb = &physics.bodies[b.handle()];
+                let p = rb.position();
+                BodyFrame {
+                    name: b.name().to_string(),
+                    shape: shape.clone(),
+                    position: p.translation.into(),
+                    rotation: p.rotation.to_array(),
+                    dynamic: b.is_movable(),
+                }
+            })
+            .collect();
+        f
+    }
+
+    pub fn state(&self) -> SimulationState {
+        SimulationState {
+            fluid: self.fluid.state(),
+            coupling: clone_coupling(&self.coupling),
+            diffuse: self.diffuse.as_ref().map(|d| d.state()),
+            shapes: self.shapes.clone(),
+        }
+    }
+
+    pub fn from_state(state: SimulationState, domain: ([f32; 3], [f32; 3])) -> Result<Self> {
+        Ok(Self {
+            fluid: World::from_state(state.fluid)?,
+            coupling: state.coupling,
+            diffuse: match state.diffuse {
+                Some(d) => Some(DiffuseSystem::from_state(d)?),
+                None => None,
+            },
+            shapes: state.shapes,
+            domain,
+        })
+    }
+}
+
+/// A deep copy of a coupling through its own serialisation (Rapier's world is not `Clone`).
+fn clone_coupling(c: &Coupling) -> Coupling {
+    let bytes = postcard::to_stdvec(c).expect("a coupling serialises");
+    postcard::from_bytes(&bytes).expect("and deserialises")
+}
+
+/// Rotation about x, then y, then z (fixed axes), in degrees.
+fn euler_degrees(r: [f32; 3]) -> Rotation {
+    let [x, y, z] = r.map(f32::to_radians);
+    Rotation::from_rotation_z(z) * Rotation::from_rotation_y(y) * Rotation::from_rotation_x(x)
+}
+
+/// The collider shape of a scene body and its recorded shape.
+fn collider_shape(
+    body: &Body,
+    spacing: f32,
+    base_dir: &Path,
+) -> Result<(SharedShape, Shape), SceneError> {
+    let r = body.radius.unwrap_or(0.0);
+    let hh = body.half_height.unwrap_or(0.0);
+    Ok(match body.shape {
+        ShapeKind::Sphere => (SharedShape::ball(r), Shape::Ball { radius: r }),
+        ShapeKind::Box => {
+            let h = body.half_extents.unwrap_or_default();
+            (
+                SharedShape::cuboid(h[0], h[1], h[2]),
+                Shape::Cuboid { half_extents: h },
+            )
+        }
+        ShapeKind::Cylinder => (
+            SharedShape::cylinder(hh, r),
+            Shape::Cylinder {
+                half_height: hh,
+                radius: r,
+            },
+        ),
+        ShapeKind::Capsule => (
+            SharedShape::capsule_y(hh, r),
+            Shape::Capsule {
+                half_height: hh,
+                radius: r,
+            },
+        ),
+        ShapeKind::Cone => (
+            SharedShape::cone(hh, r),
+            Shape::Cone {
+                half_height: hh,
+                radius: r,
+            },
+        ),
+        ShapeKind::Torus => {
+            let (v, t) = torus(r, body.tube_radius.unwrap_or(0.0), spacing);
+            mesh(v, t, "tube_radius")?
+        }
+        ShapeKind::Convex => {
+            let points: Vec<Vector> = body
+                .points
+                .iter()
+                .flatten()
+                .map(|&p| Vector::from(p))
+                .collect();
+            let hull = SharedShape::convex_hull(&points).ok_or_else(|| {
+                SceneError::new(
+                    "points",
+                    "the points span no volume (they are flat or repeated)",
+                )
+            })?;
+            let (v, t) = hull
+                .as_convex_polyhedron()
+                .expect("a convex hull")
+                .to_trimesh();
+            let recorded = Shape::Mesh {
+                vertices: v.iter().map(|p| (*p).into()).collect(),
+                triangles: t,
+            };
+            (hull, recorded)
+        }
+        ShapeKind::Mesh => {
+            let file = body.file.as_ref().expect("validated");
+            let path = if file.is_absolute() {
+                file.clone()
+            } else {
+                base_dir.join(file)
+            };
+            let (mut v, t) = sph_rigid_couple::load_obj(&path)
+                .map_err(|e| SceneError::new("file", e.to_string()))?;
+            let s = body.scale.unwrap_or(1.0);
+            for p in &mut v {
+                *p *= s;
+            }
+            mesh(v, t, "file")?
+        }
+    })
+}
+
+/// A closed triangle mesh, wound outward (an inward-wound file is turned round, since
+/// Rapier's inside test and mass properties need the outward winding).
+fn mesh(
+    v: Vec<Vector>,
+    mut t: Vec<[u32; 3]>,
+    key: &str,
+) -> Result<(SharedShape, Shape), SceneError> {
+    let signed_volume: f32 = t
+        .iter()
+        .filter(|tri| tri.iter().all(|&i| (i as usize) < v.len()))
+        .map(|tri| {
+            let [a, b, c] = tri.map(|i| v[i as usize]);
+            a.dot(b.cross(c))
+        })
+        .sum();
+    if signed_volume < 0.0 {
+        for tri in &mut t {
+            tri.swap(1, 2);
+        }
+    }
+    let recorded = Shape::Mesh {
+        vertices: v.iter().map(|p| (*p).into()).collect(),
+        triangles: t.clone(),
+    };
+    let shape = SharedShape::trimesh_with_flags(
+        v,
+        t,
+        TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES,
+    )
+    .map_err(|e| SceneError::new(key, format!("not a usable triangle mesh: {e}")))?;
+    Ok((shape, recorded))
+}
+
+/// A closed torus about `y` (ring radius `big`, tube radius `small`), its edges no longer
+/// than the boundary sampling's spacing on the outside.
+fn torus(big: f32, small: f32, spacing: f32) -> (Vec<Vector>, Vec<[u32; 3]>) {
+    let n = ((TAU * (big + small) / spacing).ceil() as u32).clamp(24, 720);
+    let m = ((TAU * small / spacing).ceil() as u32).clamp(12, 180);
+    let mut v = Vec::with_capacity((n * m) as usize);
+    for i in 0..n {
+        let a = TAU * i as f32 / n as f32;
+        for j in 0..m {
+            let b = TAU * j as f32 / m as f32;
+            let rho = big + small * b.cos();
+            v.push(Vector::new(rho * a.cos(), small * b.sin(), rho * a.sin()));
+        }
+    }
+    let k = |i: u32, j: u32| (i % n) * m + (j % m);
+    let mut t = Vec::with_capacity((2 * n * m) as usize);
+    for i in 0..n {
+        for j in 0..m {
+            t.push([k(i, j), k(i, j + 1), k(i + 1, j)]);
+            t.push([k(i + 1, j), k(i, j + 1), k(i + 1, j + 1)]);
+        }
+    }
+    (v, t)
+}

@@ -1,0 +1,482 @@
+//! The scenes: every preset runs end to end at a tiny size and records its bodies; scene
+//! files round-trip through `sph scene`; every kind of bad scene file gets an error naming its
+//! key and line, exit code 2 and no file; a run killed at any moment and resumed from its
+//! checkpoint ends bit-identical to an uninterrupted one.
+
+use sph_io::{Frame, Recording};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn sph() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sph"))
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("sph-scenes-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn frames(path: &Path) -> Vec<Frame> {
+    let r = Recording::open(path).unwrap();
+    let all = r.read_all();
+    assert!(all.error.is_none(), "{}: {:?}", path.display(), all.error);
+    all.frames
+}
+
+/// Tiny sizes: each preset's geometry at a coarse radius, for a few frames.
+const TINY: &[(&str, &str, &str)] = &[
+    ("dam-break-sphere", "4", "0.3"),
+    ("dam-break-cylinder", "4", "0.3"),
+    ("moving-cylinders", "4", "0.5"),
+    ("falling-bodies", "1.5", "0.8"),
+    ("dam-break", "0.05", "0.3"),
+];
+
+#[test]
+fn every_preset_runs_and_records_its_bodies() {
+    for &(preset, r, duration) in TINY {
+        let out = temp(&format!("{preset}.mcap"));
+        let o = sph()
+            .args([
+                "run",
+                preset,
+                "--particle-radius",
+                r,
+                "--duration",
+                duration,
+                "--quiet",
+            ])
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{preset}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let got = frames(&out);
+        let expected = (duration.parse::<f64>().unwrap() * 30.0).round() as usize + 1;
+        assert_eq!(got.len(), expected, "{preset}");
+        // The bodies the preset prints are the bodies recorded, in every frame.
+        let toml =
+            String::from_utf8(sph().args(["scene", preset]).output().unwrap().stdout).unwrap();
+        let names: Vec<&str> = toml
+            .lines()
+            .filter_map(|l| l.strip_prefix("name = \""))
+            .map(|l| l.trim_end_matches('"'))
+            .skip(1) // the scene's own name
+            .collect();
+        for f in &got {
+            let recorded: Vec<&str> = f.bodies.iter().map(|b| b.name.as_str()).collect();
+            assert_eq!(recorded, names, "{preset}");
+        }
+        if preset == "falling-bodies" {
+            // Dynamic bodies fell; the basin's walls stayed put.
+            let (first, last) = (&got[0], got.last().unwrap());
+            for (a, b) in first.bodies.iter().zip(&last.bodies) {
+                let dy = b.position[1] - a.position[1];
+                if a.dynamic {
+                    assert!(dy < -5.0, "{} fell only {dy} m", a.name);
+                } else {
+                    assert_eq!(a.position, b.position, "{}", a.name);
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn a_printed_preset_runs_as_a_scene_file() {
+    let file = temp("printed.toml");
+    let toml = sph()
+        .args(["scene", "moving-cylinders"])
+        .output()
+        .unwrap()
+        .stdout;
+    std::fs::write(&file, &toml).unwrap();
+    let from_file = temp("from-file.mcap");
+    let from_preset = temp("from-preset.mcap");
+    for (scene, out) in [
+        (file.to_str().unwrap(), &from_file),
+        ("moving-cylinders", &from_preset),
+    ] {
+        let o = sph()
+            .args([
+                "run",
+                scene,
+                "--particle-radius",
+                "4",
+                "--duration",
+                "0.2",
+                "--quiet",
+            ])
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let (a, b) = (frames(&from_file), frames(&from_preset));
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.fluid, y.fluid);
+        assert_eq!(x.diffuse, y.diffuse);
+        assert_eq!(x.bodies, y.bodies);
+    }
+}
+
+const GOOD: &str = r#"
+[simulation]
+particle_radius = 0.05
+duration = 0.2
+
+[domain]
+min = [0.0, 0.0, 0.0]
+max = [1.0, 1.0, 1.0]
+
+[[fluid]]
+min = [0.0, 0.0, 0.0]
+max = [0.4, 0.4, 0.4]
+
+[[body]]
+name = "ball"
+shape = "sphere"
+radius = 0.1
+position = [0.7, 0.1, 0.5]
+"#;
+
+#[test]
+fn bad_scene_files_name_the_key_and_line() {
+    let dir = temp("bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    // (what to change in GOOD, what the error must mention, its line)
+    let cases: &[(&str, &str, &[&str], Option<usize>)] = &[
+        (
+            "unknown key",
+            "duration = 0.2",
+            &["duration = 0.2\ncolour = 3"],
+            Some(5),
+        ),
+        (
+            "wrong type",
+            "duration = 0.2",
+            &["duration = \"long\""],
+            Some(4),
+        ),
+        ("syntax", "[domain]", &["[domain"], Some(6)),
+        (
+            "negative radius",
+            "particle_radius = 0.05",
+            &["particle_radius = -0.05"],
+            Some(3),
+        ),
+        (
+            "fluid outside the domain",
+            "max = [0.4, 0.4, 0.4]",
+            &["max = [0.4, 1.4, 0.4]"],
+            Some(10),
+        ),
+        (
+            "unknown shape",
+            "shape = \"sphere\"",
+            &["shape = \"blob\""],
+            Some(16),
+        ),
+        ("missing dimension", "radius = 0.1\n", &[""], Some(14)),
+        (
+            "dimension of another shape",
+            "radius = 0.1",
+            &["radius = 0.1\nhalf_height = 0.1"],
+            Some(18),
+        ),
+        (
+            "dynamic without density",
+            "position = [0.7, 0.1, 0.5]",
+            &["position = [0.7, 0.1, 0.5]\ndynamic = true"],
+            Some(14),
+        ),
+        (
+            "unknown solver",
+            "duration = 0.2",
+            &["duration = 0.2\nsolver = \"pcisph\""],
+            Some(5),
+        ),
+        (
+            "output fps",
+            "duration = 0.2",
+            &["duration = 0.2\n[output]\nfps = 7"],
+            Some(6),
+        ),
+        (
+            "missing mesh file",
+            "shape = \"sphere\"\nradius = 0.1",
+            &["shape = \"mesh\"\nfile = \"nowhere.obj\""],
+            Some(17),
+        ),
+        (
+            "duplicate name",
+            "position = [0.7, 0.1, 0.5]",
+            &[
+                "position = [0.7, 0.1, 0.5]\n[[body]]\nname = \"ball\"\nshape = \"sphere\"\nradius = 0.05\nposition = [0.2, 0.8, 0.2]",
+            ],
+            Some(20),
+        ),
+    ];
+    let out = dir.join("never.mcap");
+    for (what, from, to, line) in cases {
+        let text = GOOD.replacen(from, to[0], 1);
+        assert_ne!(text, GOOD, "{what}: the case changes nothing");
+        let file = dir.join(format!("{}.toml", what.replace(' ', "-")));
+        std::fs::write(&file, &text).unwrap();
+        let o = sph()
+            .arg("run")
+            .arg(&file)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{what}: {err}");
+        assert!(err.starts_with("error:"), "{what}: {err}");
+        if let Some(line) = line {
+            assert!(
+                err.contains(&format!(":{line}:")) || err.contains(&format!("line {line}")),
+                "{what}: no line {line} in: {err}"
+            );
+        }
+        assert!(!out.exists(), "{what}: a file was written");
+        assert!(
+            !out.with_extension("ckpt").exists(),
+            "{what}: a checkpoint was written"
+        );
+    }
+    // The good file itself runs.
+    let file = dir.join("good.toml");
+    std::fs::write(&file, GOOD).unwrap();
+    let o = sph()
+        .arg("run")
+        .arg(&file)
+        .arg("--quiet")
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn a_mesh_body_from_an_obj_file() {
+    // A closed octahedron written inward (clockwise from outside): it is turned round.
+    let dir = temp("mesh");
+    std::fs::create_dir_all(&dir).unwrap();
+    let obj = "v 1 0 0\nv -1 0 0\nv 0 1 0\nv 0 -1 0\nv 0 0 1\nv 0 0 -1\n\
+               f 1 5 3\nf 3 5 2\nf 2 5 4\nf 4 5 1\nf 1 3 6\nf 3 2 6\nf 2 4 6\nf 4 1 6\n";
+    std::fs::write(dir.join("gem.obj"), obj).unwrap();
+    let scene = GOOD.replacen(
+        "shape = \"sphere\"\nradius = 0.1",
+        "shape = \"mesh\"\nfile = \"gem.obj\"\nscale = 0.12\ndynamic = true\ndensity = 700",
+        1,
+    );
+    let file = dir.join("mesh.toml");
+    std::fs::write(&file, scene).unwrap();
+    let out = dir.join("mesh.mcap");
+    let o = sph()
+        .arg("run")
+        .arg(&file)
+        .arg("--quiet")
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let got = frames(&out);
+    match &got[0].bodies[0].shape {
+        sph_io::Shape::Mesh {
+            vertices,
+            triangles,
+        } => {
+            assert_eq!((vertices.len(), triangles.len()), (6, 8));
+        }
+        other => panic!("recorded as {other:?}"),
+    }
+    // An open mesh is refused, naming the body.
+    std::fs::write(dir.join("gem.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    let o = sph()
+        .arg("run")
+        .arg(&file)
+        .arg("--out")
+        .arg(dir.join("open.mcap"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("body[0]") && err.contains("not closed"),
+        "{err}"
+    );
+}
+
+/// A small coupled scene with diffuse material, long enough to be killed mid-run.
+const RESUMABLE: [&str; 7] = [
+    "run",
+    "moving-cylinders",
+    "--particle-radius",
+    "2.5",
+    "--duration",
+    "3",
+    "--quiet",
+];
+
+fn same_data(a: &[Frame], b: &[Frame]) {
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!(x.time_ns, y.time_ns);
+        assert!(x.fluid == y.fluid, "fluid differs at t = {} ns", x.time_ns);
+        assert!(
+            x.diffuse == y.diffuse,
+            "diffuse differs at t = {} ns",
+            x.time_ns
+        );
+        assert!(
+            x.bodies == y.bodies,
+            "bodies differ at t = {} ns",
+            x.time_ns
+        );
+    }
+}
+
+#[test]
+fn killed_and_resumed_runs_end_bit_identical() {
+    let full = temp("full.mcap");
+    let o = sph()
+        .args(RESUMABLE)
+        .args(["--checkpoint-every", "0"])
+        .arg("--out")
+        .arg(&full)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let reference = frames(&full);
+    // Killed at three moments: before the first checkpoint's frame has been reached twice
+    // over, in the middle, and late. A kill before any checkpoint has nothing to resume.
+    for (k, wait_frames) in [12usize, 40, 75].into_iter().enumerate() {
+        let out = temp(&format!("killed-{k}.mcap"));
+        let ckpt = out.with_extension("ckpt");
+        let mut child = sph()
+            .args(RESUMABLE)
+            .args(["--checkpoint-every", "5"])
+            .arg("--out")
+            .arg(&out)
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap();
+        let deadline = Instant::now() + Duration::from_secs(300);
+        loop {
+            let n = Recording::open(&out)
+                .map(|r| r.frames().take_while(Result::is_ok).count())
+                .unwrap_or(0);
+            if n >= wait_frames || child.try_wait().unwrap().is_some() {
+                break;
+            }
+            assert!(Instant::now() < deadline, "the run hung");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        assert!(ckpt.exists(), "no checkpoint after {wait_frames} frames");
+        // Resumed, and killed again once, then resumed to the end.
+        let mut again = sph()
+            .args(["run", "--resume"])
+            .arg(&ckpt)
+            .arg("--quiet")
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(700));
+        again.kill().ok();
+        again.wait().unwrap();
+        if ckpt.exists() {
+            let o = sph()
+                .args(["run", "--resume"])
+                .arg(&ckpt)
+                .arg("--quiet")
+                .output()
+                .unwrap();
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        }
+        same_data(&reference, &frames(&out));
+        assert!(!ckpt.exists(), "a finished run removes its checkpoint");
+    }
+}
+
+#[test]
+fn ctrl_c_writes_a_checkpoint_that_resumes() {
+    let full = temp("full-int.mcap");
+    let o = sph()
+        .args(RESUMABLE)
+        .args(["--checkpoint-every", "0"])
+        .arg("--out")
+        .arg(&full)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let out = temp("interrupted.mcap");
+    let mut child = sph()
+        .args(RESUMABLE)
+        .args(["--checkpoint-every", "0"])
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(300);
+    while Recording::open(&out)
+        .map(|r| r.frames().take_while(Result::is_ok).count())
+        .unwrap_or(0)
+        < 20
+    {
+        assert!(Instant::now() < deadline && child.try_wait().unwrap().is_none());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
+    let partial = frames(&out);
+    assert!(partial.len() >= 20 && partial.len() < 91);
+    let o = sph()
+        .args(["run", "--resume"])
+        .arg(out.with_extension("ckpt"))
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    same_data(&frames(&full), &frames(&out));
+}
+
+#[test]
+fn damaged_checkpoints_are_refused() {
+    let bad = temp("bad.ckpt");
+    std::fs::write(&bad, b"SPHCKPT1 but then nothing sensible").unwrap();
+    let o = sph().args(["run", "--resume"]).arg(&bad).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("bad.ckpt"), "{err}");
+    let o = sph()
+        .args(["run", "--resume"])
+        .arg(&bad)
+        .args(["--duration", "3"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+}
