@@ -16,7 +16,7 @@ use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::parry::shape::SharedShape;
 use sph_core::nalgebra::Vector3;
 use sph_core::{CubicSpline, Grid, NeighborCells};
-use sph_diffuse::{DiffuseConfig, DiffuseSystem, FluidState, Obstacles};
+use sph_diffuse::{DiffuseConfig, DiffuseSystem, FluidState, ObstacleSet, Obstacles};
 use sph_io::{RecordOptions, Recorder, Recording, SceneMeta, Shape};
 use sph_rigid_couple::{Sampling, sample_shape};
 use std::collections::HashMap;
@@ -169,8 +169,13 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
                 gravity: Vector3::from(fluid_config.gravity),
                 domain: fluid_config.domain,
                 obstacles: (!obstacles.is_empty()).then_some(Obstacles {
-                    grid: &obstacle_grid,
-                    positions: &obstacles,
+                    sets: [
+                        Some(ObstacleSet {
+                            grid: &obstacle_grid,
+                            positions: &obstacles,
+                        }),
+                        None,
+                    ],
                 }),
             };
             let mut steps = Vec::new();

@@ -42,9 +42,10 @@ fn hits_obstacle(obstacles: &Obstacles, a: &Vector3<f32>, b: &Vector3<f32>, r: f
     (0..=samples).any(|k| {
         let x = a.lerp(b, k as f32 / samples as f32);
         let mut hit = false;
-        obstacles
-            .grid
-            .for_each_neighbor(&x, reach, obstacles.positions, |_, _| hit = true);
+        for set in obstacles.sets.iter().flatten() {
+            set.grid
+                .for_each_neighbor(&x, reach, set.positions, |_, _| hit = true);
+        }
         hit
     })
 }

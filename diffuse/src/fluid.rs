@@ -4,14 +4,22 @@
 use sph_core::nalgebra::Vector3;
 use sph_core::{Aabb, CubicSpline, Grid, NeighborCells, World};
 
-/// Boundary particles a diffuse particle must not enter (bodies; the walls lie outside the
-/// domain and are handled by the domain test).
+/// Boundary particles with the grid over them.
 #[derive(Clone, Copy)]
-pub struct Obstacles<'a> {
+pub struct ObstacleSet<'a> {
     /// Grid over `positions`, cell size `h`.
     pub grid: &'a Grid,
     /// Boundary particle positions.
     pub positions: &'a [Vector3<f32>],
+}
+
+/// Boundary particles a diffuse particle must not enter (bodies; the walls lie outside the
+/// domain and are handled by the domain test), in up to two sets — a world's static and
+/// moving layers.
+#[derive(Clone, Copy)]
+pub struct Obstacles<'a> {
+    /// The sets.
+    pub sets: [Option<ObstacleSet<'a>>; 2],
 }
 
 /// The fluid after a step: positions and velocities at `t + Δt` and the grid over them.
@@ -62,8 +70,12 @@ impl<'a> FluidState<'a> {
             gravity: Vector3::from(world.config().gravity),
             domain: world.config().domain,
             obstacles: (boundary.body_count() > walls).then(|| Obstacles {
-                grid: boundary.grid(),
-                positions: boundary.positions(),
+                sets: boundary.layers().each_ref().map(|l| {
+                    (!l.is_empty()).then(|| ObstacleSet {
+                        grid: l.grid(),
+                        positions: l.positions(),
+                    })
+                }),
             }),
         }
     }

@@ -26,7 +26,7 @@ pub mod two_way;
 pub mod wave_crest;
 
 pub use config::{DiffuseConfig, DiffuseConfigError, KindParams, Range, Rule};
-pub use fluid::{FluidState, Obstacles};
+pub use fluid::{FluidState, ObstacleSet, Obstacles};
 pub use particles::{DiffuseParticles, Fate, Kind, Removed};
 
 use generation::NewParticle;

@@ -376,8 +376,7 @@ impl Coupling {
     /// Sums the fluid's forces on each dynamic body's particles into its user force and
     /// torque (in `f64`, in particle order: the same result on any number of threads).
     fn gather_forces(&mut self, fluid: &World) {
-        let positions = fluid.boundary().positions();
-        let forces = fluid.boundary_forces();
+        let boundary = fluid.boundary();
         for body in &mut self.bodies {
             if !body.movable {
                 continue;
@@ -385,9 +384,10 @@ impl Coupling {
             let rb = &mut self.physics.bodies[body.handle];
             let c = rb.center_of_mass();
             let (mut f, mut tau) = ([0.0f64; 3], [0.0f64; 3]);
-            for i in fluid.boundary().body_range(body.boundary) {
-                let fb = forces[i];
-                let arm = Vector::new(positions[i].x, positions[i].y, positions[i].z) - c;
+            let positions = boundary.body_positions(body.boundary);
+            let forces = boundary.body_forces(body.boundary);
+            for (x, fb) in positions.iter().zip(forces) {
+                let arm = Vector::new(x.x, x.y, x.z) - c;
                 let t = arm.cross(Vector::new(fb.x, fb.y, fb.z));
                 for a in 0..3 {
                     f[a] += fb[a] as f64;

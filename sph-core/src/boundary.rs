@@ -7,7 +7,7 @@
 //! so that `Ψ_b = ρ0·V_b` (eq. 5) corrects for irregular or sparse sampling. The fluid sees
 //! `Σ_b Ψ_b W_ib` in its density and `−Σ_b Ψ_b (p_i/ρ_i²) ∇W_ib` in its pressure
 //! acceleration (scheme.md §1); the opposite force on each boundary particle is gathered into
-//! [`Boundary::forces`] so that a rigid-body engine can apply it.
+//! [`Boundary::body_forces`] so that a rigid-body engine can apply it.
 //!
 //! A movable body keeps its particle count; its owner rewrites positions and velocities
 //! every step through [`Boundary::body_motion_mut`]. Volumes are computed once, in the
@@ -24,105 +24,50 @@ pub struct BodyId(pub usize);
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 struct Body {
+    /// [`Boundary::STATIC`] or [`Boundary::MOVING`].
+    layer: usize,
     range: Range<usize>,
-    movable: bool,
 }
 
-/// All boundary particles of a world, body after body.
+/// Boundary particles that share a grid: all static bodies, or all movable ones.
 #[derive(Clone, Debug)]
-pub struct Boundary {
+pub struct Layer {
     positions: Vec<Vector3<f32>>,
     velocities: Vec<Vector3<f32>>,
     volumes: Vec<f32>,
     forces: Vec<Vector3<f32>>,
-    bodies: Vec<Body>,
     grid: Grid,
     dirty: bool,
 }
 
-impl Boundary {
-    pub(crate) fn new(cell_size: f32) -> Self {
+impl Layer {
+    fn new(cell_size: f32) -> Self {
         Self {
             positions: Vec::new(),
             velocities: Vec::new(),
             volumes: Vec::new(),
             forces: Vec::new(),
-            bodies: Vec::new(),
             grid: Grid::new(cell_size),
             dirty: true,
         }
     }
 
-    /// Adds a body sampled as `points`, computing each particle's volume over the body's own
-    /// particles with `kernel`.
-    pub(crate) fn add_body(
-        &mut self,
-        points: &[Vector3<f32>],
-        movable: bool,
-        kernel: &CubicSpline,
-    ) -> BodyId {
-        let start = self.positions.len();
-        let mut grid = Grid::new(kernel.support_radius());
-        grid.build(points);
-        let h = kernel.support_radius();
-        let volumes: Vec<f32> = points
-            .par_iter()
-            .map(|x| {
-                let mut delta = 0.0;
-                grid.for_each_neighbor(x, h, points, |_, xk| delta += kernel.w((x - xk).norm()));
-                1.0 / delta
-            })
-            .collect();
-        self.positions.extend_from_slice(points);
-        self.velocities
-            .extend(std::iter::repeat_n(Vector3::zeros(), points.len()));
-        self.volumes.extend(volumes);
-        self.forces
-            .extend(std::iter::repeat_n(Vector3::zeros(), points.len()));
-        self.bodies.push(Body {
-            range: start..self.positions.len(),
-            movable,
-        });
-        self.dirty = true;
-        BodyId(self.bodies.len() - 1)
-    }
-
-    /// Number of boundary particles.
+    /// Number of particles.
     pub fn len(&self) -> usize {
         self.positions.len()
     }
 
-    /// Whether there is no boundary particle.
+    /// Whether the layer holds no particle.
     pub fn is_empty(&self) -> bool {
         self.positions.is_empty()
     }
 
-    /// Number of bodies.
-    pub fn body_count(&self) -> usize {
-        self.bodies.len()
-    }
-
-    /// The range of particle indices of body `id`.
-    pub fn body_range(&self, id: BodyId) -> Range<usize> {
-        self.bodies[id.0].range.clone()
-    }
-
-    /// Whether body `id` may move (and so has its reaction forces gathered).
-    pub fn is_movable(&self, id: BodyId) -> bool {
-        self.bodies[id.0].movable
-    }
-
-    /// Whether any body may move.
-    pub fn has_movable(&self) -> bool {
-        self.bodies.iter().any(|b| b.movable)
-    }
-
-    /// Boundary particle positions (m).
+    /// Positions (m).
     pub fn positions(&self) -> &[Vector3<f32>] {
         &self.positions
     }
 
-    /// Boundary particle velocities (m/s), used by the boundary viscosity.
+    /// Velocities (m/s), used by the boundary viscosity.
     pub fn velocities(&self) -> &[Vector3<f32>] {
         &self.velocities
     }
@@ -132,93 +77,17 @@ impl Boundary {
         &self.volumes
     }
 
-    /// The force (N) the fluid exerted on each boundary particle in the last step: pressure
-    /// and viscous reaction, the exact opposite of what the particle did to the fluid.
-    /// Gathered for the particles of movable bodies only; zero for static ones.
+    /// The fluid's force (N) on each particle in the last step (zero in the static layer).
     pub fn forces(&self) -> &[Vector3<f32>] {
         &self.forces
     }
 
-    /// Positions and velocities of a movable body's particles, to be overwritten with the
-    /// body's new pose (e.g. `x = R·x_body + t`, `v = ω × (x − c) + v_c`). The grid is
-    /// rebuilt before the next step.
-    ///
-    /// # Panics
-    /// If the body is not movable.
-    pub fn body_motion_mut(&mut self, id: BodyId) -> (&mut [Vector3<f32>], &mut [Vector3<f32>]) {
-        let body = &self.bodies[id.0];
-        assert!(body.movable, "body {} is static", id.0);
-        self.dirty = true;
-        let r = body.range.clone();
-        (&mut self.positions[r.clone()], &mut self.velocities[r])
-    }
-
-    /// The grid over all boundary particles (cell size `h`), current after each step.
+    /// The grid over the positions (cell size `h`), current after each step.
     pub fn grid(&self) -> &Grid {
         &self.grid
     }
 
-    /// The particles and bodies without the grid (rebuilt from them), for a checkpoint.
-    pub(crate) fn state(&self) -> BoundaryState {
-        BoundaryState {
-            positions: self.positions.clone(),
-            velocities: self.velocities.clone(),
-            volumes: self.volumes.clone(),
-            bodies: self.bodies.clone(),
-        }
-    }
-
-    pub(crate) fn from_state(state: BoundaryState, cell_size: f32) -> Self {
-        let n = state.positions.len();
-        let mut b = Self {
-            positions: state.positions,
-            velocities: state.velocities,
-            volumes: state.volumes,
-            forces: vec![Vector3::zeros(); n],
-            bodies: state.bodies,
-            grid: Grid::new(cell_size),
-            dirty: true,
-        };
-        b.update_grid();
-        b
-    }
-
-    /// Rebuilds the grid if a body moved or was added; returns whether it did.
-    pub(crate) fn update_grid(&mut self) -> bool {
-        if !self.dirty {
-            return false;
-        }
-        self.grid.build(&self.positions);
-        self.dirty = false;
-        if !self.has_movable() {
-            self.grid.release_scratch();
-        }
-        true
-    }
-
-    /// The largest speed of a movable body's particle (m/s).
-    pub(crate) fn max_movable_speed(&self) -> f32 {
-        self.bodies
-            .iter()
-            .filter(|b| b.movable)
-            .flat_map(|b| self.velocities[b.range.clone()].iter())
-            .map(|v| v.norm_squared())
-            .fold(0.0, f32::max)
-            .sqrt()
-    }
-
-    pub(crate) fn movable_mask(&self) -> Vec<bool> {
-        let mut mask = vec![false; self.len()];
-        for b in &self.bodies {
-            if b.movable {
-                mask[b.range.clone()].fill(true);
-            }
-        }
-        mask
-    }
-
-    /// The grid, positions, velocities and volumes to read and the forces to write, borrowed
-    /// at once for the reaction pass.
+    /// The grid, positions, velocities and volumes to read and the forces to write.
     #[allow(clippy::type_complexity)]
     pub(crate) fn reaction_parts(
         &mut self,
@@ -239,24 +108,227 @@ impl Boundary {
     }
 }
 
-/// A boundary's particles and bodies, as a checkpoint holds them.
+/// All boundary particles of a world, in two layers: the static bodies (the domain's walls,
+/// fixed obstacles), whose grid is built once, and the movable bodies, whose grid is rebuilt
+/// after they move — so a moving body never costs a rebuild over the walls.
+#[derive(Clone, Debug)]
+pub struct Boundary {
+    layers: [Layer; 2],
+    bodies: Vec<Body>,
+}
+
+impl Boundary {
+    /// The layer of static bodies.
+    pub const STATIC: usize = 0;
+    /// The layer of movable bodies.
+    pub const MOVING: usize = 1;
+
+    pub(crate) fn new(cell_size: f32) -> Self {
+        Self {
+            layers: [Layer::new(cell_size), Layer::new(cell_size)],
+            bodies: Vec::new(),
+        }
+    }
+
+    /// Adds a body sampled as `points`, computing each particle's volume over the body's own
+    /// particles with `kernel`.
+    pub(crate) fn add_body(
+        &mut self,
+        points: &[Vector3<f32>],
+        movable: bool,
+        kernel: &CubicSpline,
+    ) -> BodyId {
+        let mut grid = Grid::new(kernel.support_radius());
+        grid.build(points);
+        let h = kernel.support_radius();
+        let volumes: Vec<f32> = points
+            .par_iter()
+            .map(|x| {
+                let mut delta = 0.0;
+                grid.for_each_neighbor(x, h, points, |_, xk| delta += kernel.w((x - xk).norm()));
+                1.0 / delta
+            })
+            .collect();
+        let index = if movable { Self::MOVING } else { Self::STATIC };
+        let layer = &mut self.layers[index];
+        let start = layer.positions.len();
+        layer.positions.extend_from_slice(points);
+        layer
+            .velocities
+            .extend(std::iter::repeat_n(Vector3::zeros(), points.len()));
+        layer.volumes.extend(volumes);
+        layer
+            .forces
+            .extend(std::iter::repeat_n(Vector3::zeros(), points.len()));
+        layer.dirty = true;
+        self.bodies.push(Body {
+            layer: index,
+            range: start..layer.positions.len(),
+        });
+        BodyId(self.bodies.len() - 1)
+    }
+
+    /// Number of boundary particles.
+    pub fn len(&self) -> usize {
+        self.layers.iter().map(Layer::len).sum()
+    }
+
+    /// Whether there is no boundary particle.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Number of bodies.
+    pub fn body_count(&self) -> usize {
+        self.bodies.len()
+    }
+
+    /// The two layers, [`Boundary::STATIC`] and [`Boundary::MOVING`].
+    pub fn layers(&self) -> &[Layer; 2] {
+        &self.layers
+    }
+
+    /// Whether body `id` may move (and so has its reaction forces gathered).
+    pub fn is_movable(&self, id: BodyId) -> bool {
+        self.bodies[id.0].layer == Self::MOVING
+    }
+
+    /// Whether any body may move.
+    pub fn has_movable(&self) -> bool {
+        !self.layers[Self::MOVING].is_empty()
+    }
+
+    fn part<'a, T>(&'a self, id: BodyId, f: impl Fn(&'a Layer) -> &'a [T]) -> &'a [T] {
+        let b = &self.bodies[id.0];
+        &f(&self.layers[b.layer])[b.range.clone()]
+    }
+
+    /// Body `id`'s particle positions (m).
+    pub fn body_positions(&self, id: BodyId) -> &[Vector3<f32>] {
+        self.part(id, |l| &l.positions)
+    }
+
+    /// Body `id`'s particle velocities (m/s).
+    pub fn body_velocities(&self, id: BodyId) -> &[Vector3<f32>] {
+        self.part(id, |l| &l.velocities)
+    }
+
+    /// Body `id`'s particle volumes (m³).
+    pub fn body_volumes(&self, id: BodyId) -> &[f32] {
+        self.part(id, |l| &l.volumes)
+    }
+
+    /// The force (N) the fluid exerted on each of body `id`'s particles in the last step:
+    /// pressure and viscous reaction, the exact opposite of what the particle did to the
+    /// fluid. Gathered for movable bodies only; zero for static ones.
+    pub fn body_forces(&self, id: BodyId) -> &[Vector3<f32>] {
+        self.part(id, |l| &l.forces)
+    }
+
+    /// Positions and velocities of a movable body's particles, to be overwritten with the
+    /// body's new pose (e.g. `x = R·x_body + t`, `v = ω × (x − c) + v_c`). The grid is
+    /// rebuilt before the next step.
+    ///
+    /// # Panics
+    /// If the body is not movable.
+    pub fn body_motion_mut(&mut self, id: BodyId) -> (&mut [Vector3<f32>], &mut [Vector3<f32>]) {
+        let body = &self.bodies[id.0];
+        assert!(body.layer == Self::MOVING, "body {} is static", id.0);
+        let layer = &mut self.layers[Self::MOVING];
+        layer.dirty = true;
+        let r = body.range.clone();
+        (&mut layer.positions[r.clone()], &mut layer.velocities[r])
+    }
+
+    /// The particles and bodies without the grids (rebuilt from them), for a checkpoint.
+    pub(crate) fn state(&self) -> BoundaryState {
+        BoundaryState {
+            layers: self.layers.clone().map(|l| LayerState {
+                positions: l.positions,
+                velocities: l.velocities,
+                volumes: l.volumes,
+            }),
+            bodies: self.bodies.clone(),
+        }
+    }
+
+    pub(crate) fn from_state(state: BoundaryState, cell_size: f32) -> Self {
+        let layers = state.layers.map(|l| {
+            let n = l.positions.len();
+            Layer {
+                positions: l.positions,
+                velocities: l.velocities,
+                volumes: l.volumes,
+                forces: vec![Vector3::zeros(); n],
+                grid: Grid::new(cell_size),
+                dirty: true,
+            }
+        });
+        let mut b = Self {
+            layers,
+            bodies: state.bodies,
+        };
+        b.update_grid();
+        b
+    }
+
+    /// Rebuilds the grids of layers whose bodies moved or were added; returns whether any
+    /// was rebuilt.
+    pub(crate) fn update_grid(&mut self) -> bool {
+        let mut rebuilt = false;
+        for (k, layer) in self.layers.iter_mut().enumerate() {
+            if layer.dirty {
+                layer.grid.build(&layer.positions);
+                layer.dirty = false;
+                if k == Self::STATIC {
+                    layer.grid.release_scratch();
+                }
+                rebuilt = true;
+            }
+        }
+        rebuilt
+    }
+
+    /// The largest speed of a movable body's particle (m/s).
+    pub(crate) fn max_movable_speed(&self) -> f32 {
+        self.layers[Self::MOVING]
+            .velocities
+            .iter()
+            .map(|v| v.norm_squared())
+            .fold(0.0, f32::max)
+            .sqrt()
+    }
+
+    pub(crate) fn layer_mut(&mut self, k: usize) -> &mut Layer {
+        &mut self.layers[k]
+    }
+}
+
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
-pub(crate) struct BoundaryState {
+struct LayerState {
     positions: Vec<Vector3<f32>>,
     velocities: Vec<Vector3<f32>>,
     volumes: Vec<f32>,
+}
+
+/// A boundary's particles and bodies, as a checkpoint holds them.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub(crate) struct BoundaryState {
+    layers: [LayerState; 2],
     bodies: Vec<Body>,
 }
 
 impl BoundaryState {
     pub(crate) fn is_consistent(&self) -> bool {
-        let n = self.positions.len();
-        self.velocities.len() == n
-            && self.volumes.len() == n
-            && self
-                .bodies
-                .iter()
-                .all(|b| b.range.end <= n && b.range.start <= b.range.end)
+        let sizes_agree = self.layers.iter().all(|l| {
+            l.velocities.len() == l.positions.len() && l.volumes.len() == l.positions.len()
+        });
+        sizes_agree
+            && self.bodies.iter().all(|b| {
+                b.layer < 2
+                    && b.range.start <= b.range.end
+                    && b.range.end <= self.layers[b.layer].positions.len()
+            })
     }
 }
 
@@ -390,9 +462,9 @@ mod tests {
                 .flat_map(|i| (-n..=n).map(move |k| Vector3::new(i as f32 * s, 0.0, k as f32 * s)))
                 .collect();
             let mut b = Boundary::new(0.2);
-            b.add_body(&pts, false, &kernel);
+            let id = b.add_body(&pts, false, &kernel);
             // The particle at the centre.
-            b.volumes()[pts.len() / 2]
+            b.body_volumes(id)[pts.len() / 2]
         };
         let ratio = plane(0.02) / plane(0.04);
         assert!((ratio - 0.25).abs() < 0.01, "ratio {ratio}");

@@ -19,7 +19,7 @@ pub mod time_step;
 pub mod wcsph;
 mod world;
 
-pub use boundary::{BodyId, Boundary, rest_distance, sample_box_surface};
+pub use boundary::{BodyId, Boundary, Layer, rest_distance, sample_box_surface};
 pub use config::{Aabb, Config};
 pub use error::{ConfigError, StepError};
 pub use grid::{Grid, NeighborCells};

@@ -29,14 +29,23 @@ pub(crate) struct Params {
     pub gravity: Vector3<f32>,
 }
 
+/// One layer of boundary particles as a step reads it.
+pub(crate) struct BoundaryLayer<'a> {
+    pub grid: &'a Grid,
+    /// Fluid cell → neighbouring cells of this layer.
+    pub cells: &'a NeighborCells,
+    pub x: &'a [Vector3<f32>],
+    pub v: &'a [Vector3<f32>],
+    pub volume: &'a [f32],
+}
+
 /// The grids and cell adjacencies of one step.
 pub(crate) struct Neighbourhood<'a> {
     pub fluid: &'a Grid,
     /// Fluid cell → neighbouring fluid cells.
     pub fluid_fluid: &'a NeighborCells,
-    pub boundary: &'a Grid,
-    /// Fluid cell → neighbouring boundary cells.
-    pub fluid_boundary: &'a NeighborCells,
+    /// The static and the moving boundary particles.
+    pub boundary: [BoundaryLayer<'a>; 2],
 }
 
 /// Calls `f(j)` for every particle of `grid` in `cells`.
@@ -65,8 +74,6 @@ pub(crate) fn density_pressure(
     p: &Params,
     nb: &Neighbourhood,
     x: &[Vector3<f32>],
-    boundary_x: &[Vector3<f32>],
-    boundary_volume: &[f32],
     density: &mut [f32],
     pressure: &mut [f32],
     pressure_term: &mut [f32],
@@ -88,11 +95,14 @@ pub(crate) fn density_pressure(
                 }
             });
             let mut boundary_sum = 0.0;
-            if !nb.boundary.is_empty() {
-                for_each_in(nb.boundary, nb.fluid_boundary.of(cell), |b| {
-                    let r2 = (xi - boundary_x[b]).norm_squared();
+            for layer in &nb.boundary {
+                if layer.x.is_empty() {
+                    continue;
+                }
+                for_each_in(layer.grid, layer.cells.of(cell), |b| {
+                    let r2 = (xi - layer.x[b]).norm_squared();
                     if r2 < p.h2 {
-                        boundary_sum += boundary_volume[b] * p.kernel.w(r2.sqrt());
+                        boundary_sum += layer.volume[b] * p.kernel.w(r2.sqrt());
                     }
                 });
             }
@@ -153,9 +163,6 @@ pub(crate) fn accelerations(
     v: &[Vector3<f32>],
     density: &[f32],
     pressure_term: &[f32],
-    boundary_x: &[Vector3<f32>],
-    boundary_v: &[Vector3<f32>],
-    boundary_volume: &[f32],
     acceleration: &mut [Vector3<f32>],
 ) {
     let visc = 2.0 * p.alpha * p.h * p.speed_of_sound;
@@ -184,17 +191,20 @@ pub(crate) fn accelerations(
                 }
                 a -= grad * (p.mass * s);
             });
-            if !nb.boundary.is_empty() {
-                for_each_in(nb.boundary, nb.fluid_boundary.of(cell), |b| {
+            for layer in &nb.boundary {
+                if layer.x.is_empty() {
+                    continue;
+                }
+                for_each_in(layer.grid, layer.cells.of(cell), |b| {
                     if let Some(ab) = boundary_pair_acceleration(
                         p,
                         &xi,
                         &vi,
                         rho_i,
                         pr_i,
-                        &boundary_x[b],
-                        &boundary_v[b],
-                        boundary_volume[b],
+                        &layer.x[b],
+                        &layer.v[b],
+                        layer.volume[b],
                     ) {
                         a += ab;
                     }
@@ -204,9 +214,8 @@ pub(crate) fn accelerations(
         });
 }
 
-/// The force on each boundary particle of a movable body: the negated sum, over its fluid
-/// neighbours `i`, of `m_i` times the acceleration that particle received from it. Static
-/// particles get zero.
+/// The force on each boundary particle of the moving layer: the negated sum, over its fluid
+/// neighbours `i`, of `m_i` times the acceleration that particle received from it.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn boundary_reactions(
     p: &Params,
@@ -220,7 +229,6 @@ pub(crate) fn boundary_reactions(
     boundary_x: &[Vector3<f32>],
     boundary_v: &[Vector3<f32>],
     boundary_volume: &[f32],
-    movable: &[bool],
     forces: &mut [Vector3<f32>],
 ) {
     forces
@@ -229,23 +237,21 @@ pub(crate) fn boundary_reactions(
         .with_min_len(MIN_CHUNK)
         .for_each(|(b, force)| {
             let mut f = Vector3::zeros();
-            if movable[b] {
-                let cell = boundary_grid.cell_of(b);
-                for_each_in(fluid_grid, boundary_fluid.of(cell), |i| {
-                    if let Some(a) = boundary_pair_acceleration(
-                        p,
-                        &x[i],
-                        &v[i],
-                        density[i],
-                        pressure_term[i],
-                        &boundary_x[b],
-                        &boundary_v[b],
-                        boundary_volume[b],
-                    ) {
-                        f -= a * p.mass;
-                    }
-                });
-            }
+            let cell = boundary_grid.cell_of(b);
+            for_each_in(fluid_grid, boundary_fluid.of(cell), |i| {
+                if let Some(a) = boundary_pair_acceleration(
+                    p,
+                    &x[i],
+                    &v[i],
+                    density[i],
+                    pressure_term[i],
+                    &boundary_x[b],
+                    &boundary_v[b],
+                    boundary_volume[b],
+                ) {
+                    f -= a * p.mass;
+                }
+            });
             *force = f;
         });
 }

@@ -3,7 +3,7 @@
 use crate::boundary::{BodyId, Boundary, BoundaryState, rest_distance, sample_box_surface};
 use crate::grid::{Grid, NeighborCells};
 use crate::time_step::{cfl_time_step, cut_to_frame};
-use crate::wcsph::{self, MIN_CHUNK, Neighbourhood, Params};
+use crate::wcsph::{self, BoundaryLayer, MIN_CHUNK, Neighbourhood, Params};
 use crate::{Config, ConfigError, CubicSpline, StepError};
 use nalgebra::Vector3;
 use rayon::prelude::*;
@@ -82,10 +82,11 @@ pub struct World {
     pressures: Vec<f32>,
     pressure_terms: Vec<f32>,
     boundary: Boundary,
-    movable_mask: Vec<bool>,
     grid: Grid,
     fluid_fluid: NeighborCells,
-    fluid_boundary: NeighborCells,
+    /// Fluid cell → neighbouring cells of each boundary layer.
+    fluid_boundary: [NeighborCells; 2],
+    /// Moving-layer cell → neighbouring fluid cells.
     boundary_fluid: NeighborCells,
     scratch: Vec<Vector3<f32>>,
     time: f64,
@@ -330,11 +331,10 @@ impl World {
             densities: vec![rest_density; n],
             pressures: vec![0.0; n],
             pressure_terms: vec![0.0; n],
-            movable_mask: boundary.movable_mask(),
             boundary,
             grid: Grid::new(h),
             fluid_fluid: NeighborCells::default(),
-            fluid_boundary: NeighborCells::default(),
+            fluid_boundary: Default::default(),
             boundary_fluid: NeighborCells::default(),
             scratch: Vec::new(),
             time: 0.0,
@@ -364,7 +364,6 @@ impl World {
             ));
         }
         let id = self.boundary.add_body(points, movable, &self.params.kernel);
-        self.movable_mask = self.boundary.movable_mask();
         self.refresh_boundary();
         Ok(id)
     }
@@ -429,14 +428,11 @@ impl World {
         Ok(removed)
     }
 
-    /// The boundary particles of all bodies (the domain's walls are body 0 when `walls`).
+    /// The boundary particles of all bodies (the domain's walls are body 0 when `walls`);
+    /// the fluid's force on a movable body's particles in the last step is
+    /// [`Boundary::body_forces`].
     pub fn boundary(&self) -> &Boundary {
         &self.boundary
-    }
-
-    /// The fluid's force (N) on each boundary particle in the last step.
-    pub fn boundary_forces(&self) -> &[Vector3<f32>] {
-        self.boundary.forces()
     }
 
     /// The configuration the world was built from.
@@ -553,18 +549,23 @@ impl World {
         self.refresh_boundary();
         times.neighbours = t0.elapsed();
         let t0 = Instant::now();
+        let layers = self.boundary.layers();
+        let layer = |k: usize| BoundaryLayer {
+            grid: layers[k].grid(),
+            cells: &self.fluid_boundary[k],
+            x: layers[k].positions(),
+            v: layers[k].velocities(),
+            volume: layers[k].volumes(),
+        };
         let nb = Neighbourhood {
             fluid: &self.grid,
             fluid_fluid: &self.fluid_fluid,
-            boundary: self.boundary.grid(),
-            fluid_boundary: &self.fluid_boundary,
+            boundary: [layer(Boundary::STATIC), layer(Boundary::MOVING)],
         };
         wcsph::density_pressure(
             &self.params,
             &nb,
             &self.positions,
-            self.boundary.positions(),
-            self.boundary.volumes(),
             &mut self.densities,
             &mut self.pressures,
             &mut self.pressure_terms,
@@ -600,16 +601,14 @@ impl World {
             &self.velocities,
             &self.densities,
             &self.pressure_terms,
-            self.boundary.positions(),
-            self.boundary.velocities(),
-            self.boundary.volumes(),
             &mut self.accelerations,
         );
         if self.boundary.has_movable() {
-            let (boundary_grid, bx, bv, bvol, forces) = self.boundary.reaction_parts();
+            let (grid, bx, bv, bvol, forces) =
+                self.boundary.layer_mut(Boundary::MOVING).reaction_parts();
             wcsph::boundary_reactions(
                 &self.params,
-                boundary_grid,
+                grid,
                 &self.boundary_fluid,
                 &self.grid,
                 &self.positions,
@@ -619,7 +618,6 @@ impl World {
                 bx,
                 bv,
                 bvol,
-                &self.movable_mask,
                 forces,
             );
         }
@@ -731,10 +729,12 @@ impl World {
     }
 
     fn rebuild_boundary_adjacency(&mut self) {
-        self.grid
-            .neighbor_cells(self.boundary.grid(), &mut self.fluid_boundary);
+        for (k, layer) in self.boundary.layers().iter().enumerate() {
+            self.grid
+                .neighbor_cells(layer.grid(), &mut self.fluid_boundary[k]);
+        }
         if self.boundary.has_movable() {
-            self.boundary
+            self.boundary.layers()[Boundary::MOVING]
                 .grid()
                 .neighbor_cells(&self.grid, &mut self.boundary_fluid);
         }

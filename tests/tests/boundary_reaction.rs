@@ -30,7 +30,8 @@ fn a_movable_tank_carries_the_weight_of_its_water() {
     }
     let m = world.particle_mass() as f64;
     let on_tank = world
-        .boundary_forces()
+        .boundary()
+        .body_forces(id)
         .iter()
         .fold(Vector3::<f64>::zeros(), |s, f| s + f.cast::<f64>());
     // What the tank did to the fluid: every force on the fluid but gravity (the fluid's
