@@ -5,6 +5,7 @@ mod checkpoint;
 mod frames;
 mod inspect;
 mod offline;
+mod plot;
 mod presets;
 mod run;
 mod scene;
@@ -93,6 +94,37 @@ enum Command {
         output: PathBuf,
         #[command(flatten)]
         diffuse: DiffuseArgs,
+    },
+    /// Plot the paper's evaluation figures from recordings' `/stats` (PNG and SVG): live
+    /// diffuse particles by kind (Figure 14), time per frame with and without the diffuse
+    /// pass (Figure 16), time by phase; with several recordings, their diffuse counts
+    /// compared (Figure 10).
+    Plot {
+        /// One or more recordings.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// The folder to write the plots into.
+        #[arg(long, default_value = "out/plots")]
+        out: PathBuf,
+    },
+    /// Run scene 1 with the entropy rule (timing the two-way search too), the wave-crest rule
+    /// and without coupling parameters, then plot them all.
+    Compare {
+        /// The preset to compare on.
+        #[arg(long, default_value = "dam-break-cylinder")]
+        scene: String,
+        /// Fluid particle radius in metres (default: the preset's).
+        #[arg(long)]
+        particle_radius: Option<f32>,
+        /// Simulated seconds (default: the preset's).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// The folder for the recordings and plots.
+        #[arg(long, default_value = "out/compare")]
+        out: PathBuf,
+        /// Print nothing but errors.
+        #[arg(long)]
+        quiet: bool,
     },
     /// Show what a recording holds; fails on a damaged file after showing what is readable.
     Info {
@@ -356,6 +388,61 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                 bail!("--diffuse-rule none: there is nothing to re-run");
             };
             crate::offline::rerun(&input, &output, config).map(|_| ExitCode::SUCCESS)
+        }
+        Command::Plot { files, out } => {
+            for p in plot::plot(&files, &out)? {
+                println!("{}.{{svg,png}}", p.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Compare {
+            scene,
+            particle_radius,
+            duration,
+            out,
+            quiet,
+        } => {
+            let runs: [(&str, &str, bool, bool); 3] = [
+                ("entropy", "entropy", false, true),
+                ("wave-crest", "wave-crest", false, false),
+                ("no-coupling", "entropy", true, false),
+            ];
+            let mut files = Vec::new();
+            for (name, rule, no_coupling, two_way) in runs {
+                let path = out.join(format!("{name}.mcap"));
+                if !quiet {
+                    println!("== {name}");
+                }
+                let outcome = run::run(run::RunOptions {
+                    scene: Some(scene.clone()),
+                    resume: None,
+                    paper_resolution: false,
+                    particle_radius,
+                    duration,
+                    fps: None,
+                    out: Some(path.clone()),
+                    fields: Some("position,velocity".into()),
+                    ply: None,
+                    report: None,
+                    quiet,
+                    checkpoint_every: 0,
+                    checkpoint: None,
+                    diffuse: DiffuseArgs {
+                        diffuse_rule: Some(rule.into()),
+                        no_coupling,
+                        time_two_way: two_way,
+                        ..Default::default()
+                    },
+                })?;
+                if let run::Outcome::Interrupted = outcome {
+                    return Ok(ExitCode::from(130));
+                }
+                files.push(path);
+            }
+            for p in plot::plot(&files, &out.join("plots"))? {
+                println!("{}.{{svg,png}}", p.display());
+            }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Info { file, json } => inspect::info(&file, json).map(|_| ExitCode::SUCCESS),
         Command::Repair { file, output } => {

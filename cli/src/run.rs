@@ -14,7 +14,6 @@ use sph_io::{
 };
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -41,6 +40,20 @@ pub struct RunOptions {
 pub enum Outcome {
     Finished,
     Interrupted,
+}
+
+/// Set by SIGINT and SIGTERM: the run stops at the next step, closes its recording and writes
+/// a checkpoint. Installed once per process (`sph compare` runs several scenes).
+fn stop_flag() -> Result<&'static AtomicBool> {
+    static STOP: AtomicBool = AtomicBool::new(false);
+    static INSTALLED: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    INSTALLED
+        .get_or_init(|| {
+            ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst)).map_err(|e| e.to_string())
+        })
+        .clone()
+        .map_err(|e| anyhow!("cannot install the Ctrl-C handler: {e}"))?;
+    Ok(&STOP)
 }
 
 /// Frames queued for the recording thread: a few frames' worth of memory at most.
@@ -179,13 +192,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
     if let Some(dir) = &settings.ply {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        // SIGINT and SIGTERM finish the current frame's recording and close the file.
-        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
-            .context("cannot install the Ctrl-C handler")?;
-    }
+    let stop = stop_flag()?;
     let meta = SceneMeta {
         name: resolved.name.clone(),
         config: settings.scene_toml.clone(),

@@ -1,0 +1,131 @@
+//! `sph plot` writes well-formed PNG and SVG files whose data series are the recording's
+//! `/stats`.
+
+use sph_io::Recording;
+use std::path::PathBuf;
+use std::process::Command;
+
+fn sph() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sph"))
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("sph-plot-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn plots_are_well_formed_and_match_the_stats() {
+    let mut recordings = Vec::new();
+    for rule in ["entropy", "wave-crest"] {
+        let out = temp(&format!("{rule}.mcap"));
+        let o = sph()
+            .args([
+                "run",
+                "moving-cylinders",
+                "--particle-radius",
+                "3",
+                "--duration",
+                "0.6",
+            ])
+            .args(["--quiet", "--time-two-way", "--diffuse-rule", rule])
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        recordings.push(out);
+    }
+    let dir = temp("plots");
+    let o = sph()
+        .arg("plot")
+        .args(&recordings)
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let fonts = resvg::usvg::fontdb::Database::new();
+    let options = resvg::usvg::Options {
+        fontdb: std::sync::Arc::new(fonts),
+        ..Default::default()
+    };
+    let mut names = vec!["figure10_rules".to_string()];
+    for rule in ["entropy", "wave-crest"] {
+        for chart in [
+            "figure14_diffuse_by_kind",
+            "figure16_time_per_frame",
+            "phases_stacked",
+        ] {
+            names.push(format!("{rule}/{chart}"));
+        }
+    }
+    for name in &names {
+        let svg = std::fs::read_to_string(dir.join(format!("{name}.svg"))).unwrap();
+        let tree = resvg::usvg::Tree::from_str(&svg, &options).expect("well-formed SVG");
+        assert!(tree.size().width() > 100.0);
+        let png = std::fs::read(dir.join(format!("{name}.png"))).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{name}");
+        assert!(png.len() > 5_000, "{name}: {} bytes", png.len());
+    }
+    // The plotted series are the recordings' /stats, frame by frame.
+    let data: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("plots.json")).unwrap()).unwrap();
+    for (k, rule) in ["entropy", "wave-crest"].into_iter().enumerate() {
+        let frames = Recording::open(&recordings[k]).unwrap().read_all().frames;
+        let stats: Vec<_> = frames.iter().skip(1).map(|f| &f.stats).collect();
+        let kinds = &data[format!("{rule}/figure14_diffuse_by_kind")]["series"];
+        for (s, pick) in [
+            (
+                0,
+                (|f: &sph_io::FrameStats| f.diffuse.spray) as fn(&sph_io::FrameStats) -> u64,
+            ),
+            (1, |f| f.diffuse.foam),
+            (2, |f| f.diffuse.bubble),
+        ] {
+            let points = kinds[s]["points"].as_array().unwrap();
+            assert_eq!(points.len(), stats.len());
+            for (p, f) in points.iter().zip(&stats) {
+                assert_eq!(p[0].as_f64().unwrap(), f.time);
+                assert_eq!(p[1].as_f64().unwrap(), pick(f) as f64);
+            }
+        }
+        let timing = &data[format!("{rule}/figure16_time_per_frame")]["series"];
+        let lines = timing.as_array().unwrap();
+        assert_eq!(lines.len(), 3, "fluid, one-way, two-way");
+        for (i, f) in stats.iter().enumerate() {
+            let p = &f.phase_ms;
+            let fluid = p.neighbours + p.density + p.forces + p.integration + p.rigid_coupling;
+            let one_way = fluid + p.diffuse_generation + p.diffuse_advection;
+            let two_way = one_way + p.two_way_search;
+            for (line, want) in lines.iter().zip([fluid, one_way, two_way]) {
+                let got = line["points"][i][1].as_f64().unwrap();
+                assert!(
+                    (got - want).abs() <= 1e-9 * want.max(1.0),
+                    "{got} vs {want}"
+                );
+            }
+        }
+        let total: Vec<f64> = stats
+            .iter()
+            .map(|f| (f.diffuse.spray + f.diffuse.foam + f.diffuse.bubble) as f64)
+            .collect();
+        let compared = data["figure10_rules"]["series"][k]["points"]
+            .as_array()
+            .unwrap();
+        let got: Vec<f64> = compared.iter().map(|p| p[1].as_f64().unwrap()).collect();
+        assert_eq!(got, total);
+    }
+    // A file that is not a recording is an error, not a panic.
+    let junk = temp("junk.mcap");
+    std::fs::write(&junk, b"nope").unwrap();
+    let o = sph()
+        .arg("plot")
+        .arg(&junk)
+        .arg("--out")
+        .arg(temp("junk-plots"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+}
