@@ -134,10 +134,10 @@ impl Chart {
         // Grid and ticks.
         let mut y = 0.0;
         while y <= y1 + ys * 1e-9 {
-            let _ = write!(
+            let _ = writeln!(
                 s,
                 "<line x1=\"{LEFT}\" x2=\"{}\" y1=\"{py:.1}\" y2=\"{py:.1}\" stroke=\"#ddd\"/>\
-                 <text x=\"{}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>\n",
+                 <text x=\"{}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>",
                 LEFT + pw,
                 LEFT - 6.0,
                 py(y) + 4.0,
@@ -148,10 +148,10 @@ impl Chart {
         }
         let mut x = (x0 / xs).ceil() * xs;
         while x <= x1 + xs * 1e-9 {
-            let _ = write!(
+            let _ = writeln!(
                 s,
                 "<line x1=\"{px:.1}\" x2=\"{px:.1}\" y1=\"{TOP}\" y2=\"{}\" stroke=\"#eee\"/>\
-                 <text x=\"{px:.1}\" y=\"{}\" text-anchor=\"middle\">{}</text>\n",
+                 <text x=\"{px:.1}\" y=\"{}\" text-anchor=\"middle\">{}</text>",
                 TOP + ph,
                 TOP + ph + 18.0,
                 fmt_tick(x, xs),
@@ -340,7 +340,8 @@ pub fn charts_of(s: &Stats) -> Vec<Chart> {
             },
         },
     ];
-    let phases: [(&str, fn(&sph_io::PhaseMs) -> f64); 9] = [
+    type Phase = (&'static str, fn(&sph_io::PhaseMs) -> f64);
+    let phases: [Phase; 9] = [
         ("neighbours", |p| p.neighbours),
         ("density", |p| p.density),
         ("forces", |p| p.forces),
