@@ -1,10 +1,12 @@
 """Independent check of an sph recording with the MCAP libraries Foxglove's own tools use.
 
-Usage: check_recording.py RECORDING.mcap REPORT.json
+Usage: check_recording.py RECORDING.mcap [REPORT.json]
 
 Decodes every message of every channel with `mcap`, `mcap-protobuf-support` (the protobuf
-schemas embedded in the file) and `json` for /stats, and checks them against the report the
-run wrote: frame count, point counts, first points, and the domain box.
+schemas embedded in the file) and `json` for /stats, and checks the channels against each
+other (/stats against /fluid and /diffuse, the domain box and the bodies in every frame) and,
+given the report the run wrote, against it: frame count, point counts, first points, body
+names.
 """
 
 import json
@@ -32,15 +34,18 @@ def fail(msg):
     sys.exit(1)
 
 
-def main(path, report_path):
-    with open(report_path) as f:
-        report = json.load(f)
-    expected = {fr["time_ns"]: fr for fr in report["frames"]}
+def main(path, report_path=None):
+    expected = None
+    if report_path is not None:
+        with open(report_path) as f:
+            report = json.load(f)
+        expected = {fr["time_ns"]: fr for fr in report["frames"]}
     counts = {}
     seen_fluid = {}
     seen_diffuse = {}
     stats = {}
     domain_frames = 0
+    bodies = {}
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory(), JsonDecoderFactory()])
         summary = reader.get_summary()
@@ -74,11 +79,23 @@ def main(path, report_path):
                     fail("/stats is not JSON")
                 stats[message.log_time] = decoded
             elif topic == "/bodies":
+                names = []
                 for e in decoded.entities:
                     if e.id == "domain":
                         domain_frames += 1
                         if len(e.lines[0].points) != 24:
                             fail("domain box is not 12 edges")
+                    else:
+                        meta = {m.key: m.value for m in e.metadata}
+                        if "body" not in meta:
+                            fail(f"body {e.id!r} carries no shape metadata")
+                        shape = json.loads(meta["body"])
+                        if shape.get("name") != e.id:
+                            fail(f"body {e.id!r}: metadata names {shape.get('name')!r}")
+                        if not (e.cubes or e.spheres or e.cylinders or e.triangles or e.models):
+                            fail(f"body {e.id!r} draws nothing")
+                        names.append(e.id)
+                bodies[message.log_time] = names
             elif topic == "/diffuse":
                 names = [fl.name for fl in decoded.fields]
                 if "kind" not in names:
@@ -88,6 +105,25 @@ def main(path, report_path):
                 seen_diffuse[message.log_time] = [kinds.count(bytes([k])) for k in (0, 1, 2)]
             else:
                 fail(f"unexpected channel {topic}")
+    for t, (n, _) in seen_fluid.items():
+        if t not in stats or stats[t]["fluid_count"] != n:
+            fail(f"t = {t}: /stats disagrees with /fluid")
+    if len(set(map(tuple, bodies.values()))) > 1:
+        fail("the bodies change between frames")
+    if domain_frames != len(seen_fluid):
+        fail(f"the domain box is in {domain_frames} of {len(seen_fluid)} frames")
+    for t, by_kind in seen_diffuse.items():
+        d = stats[t]["diffuse"]
+        if by_kind != [d["spray"], d["foam"], d["bubble"]]:
+            fail(f"t = {t}: /diffuse holds {by_kind} by kind, /stats says {d}")
+    if expected is None:
+        print(
+            "check_recording: ok:",
+            ", ".join(f"{k} {v}" for k, v in sorted(counts.items())),
+            f"messages decoded; {len(seen_fluid)} frames consistent across channels;",
+            f"bodies {next(iter(bodies.values()), [])}",
+        )
+        return
     if len(seen_fluid) != len(expected):
         fail(f"{len(seen_fluid)} /fluid frames, the run reported {len(expected)}")
     for t, fr in expected.items():
@@ -98,14 +134,10 @@ def main(path, report_path):
             fail(f"t = {t}: {n} points, the run reported {fr['fluid_count']}")
         if any(abs(a - b) > 1e-6 * max(1.0, abs(b)) for a, b in zip(first, fr["first_point"])):
             fail(f"t = {t}: first point {first}, the run reported {fr['first_point']}")
-        if t not in stats or stats[t]["fluid_count"] != n or stats[t]["frame"] != fr["frame"]:
-            fail(f"t = {t}: /stats disagrees with /fluid")
-    for t, by_kind in seen_diffuse.items():
-        d = stats[t]["diffuse"]
-        if by_kind != [d["spray"], d["foam"], d["bubble"]]:
-            fail(f"t = {t}: /diffuse holds {by_kind} by kind, /stats says {d}")
-    if domain_frames != len(expected):
-        fail(f"the domain box is in {domain_frames} of {len(expected)} frames")
+        if stats[t]["frame"] != fr["frame"]:
+            fail(f"t = {t}: /stats frame {stats[t]['frame']}, the run reported {fr['frame']}")
+        if bodies.get(t, []) != fr.get("bodies", []):
+            fail(f"t = {t}: bodies {bodies.get(t)}, the run reported {fr.get('bodies')}")
     print(
         "check_recording: ok:",
         ", ".join(f"{k} {v}" for k, v in sorted(counts.items())),
@@ -115,4 +147,4 @@ def main(path, report_path):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2])
+    main(*sys.argv[1:3])

@@ -46,7 +46,11 @@ pub struct Report {
     pub dt_mean: f64,
     pub simulated_s: f64,
     pub phase_ms: PhaseTimes,
+    /// Peak resident memory over the fluid particle count.
     pub bytes_per_fluid_particle: Option<f64>,
+    /// The same less the process's resident memory before the world was built (code,
+    /// libraries, thread stacks): what the simulation itself takes per particle.
+    pub simulation_bytes_per_fluid_particle: Option<f64>,
     pub recording: Option<RecordingCost>,
     pub diffuse: Option<DiffuseCost>,
 }
@@ -181,6 +185,7 @@ fn recording_cost(particle_radius: f32, steps: usize, wall_without: f64) -> Resu
 /// Runs `steps` steps of the reference dam break at `particle_radius`; with `record`, times
 /// them again while recording.
 pub fn run(particle_radius: f32, steps: usize, record: bool, with_diffuse: bool) -> Result<Report> {
+    let before = rss_bytes("VmRSS:");
     let mut world = world(particle_radius)?;
     let n = world.positions().len();
     let mut step_times = Vec::with_capacity(steps);
@@ -195,7 +200,11 @@ pub fn run(particle_radius: f32, steps: usize, record: bool, with_diffuse: bool)
         dt_sum += info.dt as f64;
     }
     let wall = start.elapsed();
-    let bytes_per_fluid_particle = peak_rss_bytes().map(|b| b as f64 / n as f64);
+    let peak = rss_bytes("VmHWM:");
+    let bytes_per_fluid_particle = peak.map(|b| b as f64 / n as f64);
+    let simulation_bytes_per_fluid_particle = peak
+        .zip(before)
+        .map(|(p, b)| p.saturating_sub(b) as f64 / n as f64);
     let recording = if record {
         Some(recording_cost(particle_radius, steps, wall.as_secs_f64())?)
     } else {
@@ -225,15 +234,17 @@ pub fn run(particle_radius: f32, steps: usize, record: bool, with_diffuse: bool)
             integration: Duration::from_secs_f64(per_step(phases.integration) / 1e3),
         },
         bytes_per_fluid_particle,
+        simulation_bytes_per_fluid_particle,
         recording,
         diffuse,
     })
 }
 
-/// Peak resident memory of this process (`VmHWM` on Linux).
-fn peak_rss_bytes() -> Option<u64> {
+/// A resident-memory figure of this process from `/proc/self/status` (`VmHWM:` the peak,
+/// `VmRSS:` now), in bytes.
+fn rss_bytes(field: &str) -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
 }
@@ -258,6 +269,7 @@ impl Report {
                 "integration": ms(self.phase_ms.integration),
             },
             "bytes_per_fluid_particle": self.bytes_per_fluid_particle,
+            "simulation_bytes_per_fluid_particle": self.simulation_bytes_per_fluid_particle,
             "diffuse_particles": self.diffuse.as_ref().map(|d| d.diffuse_particles),
             "diffuse_ms_per_step": self.diffuse.as_ref().map(|d| d.diffuse_ms_per_step),
             "two_way_ms_per_step": self.diffuse.as_ref().map(|d| d.two_way_ms_per_step),
@@ -303,9 +315,15 @@ impl Report {
                 100.0 * ms(d) / total
             );
         }
-        match self.bytes_per_fluid_particle {
-            Some(b) => println!("  peak bytes per fluid particle {b:>7.0}"),
-            None => println!("  peak bytes per fluid particle  unavailable (no /proc)"),
+        match (
+            self.bytes_per_fluid_particle,
+            self.simulation_bytes_per_fluid_particle,
+        ) {
+            (Some(b), Some(s)) => println!(
+                "  peak bytes per fluid particle {b:>7.0}  ({s:.0} above the process's footprint \
+                 before the world was built)"
+            ),
+            _ => println!("  peak bytes per fluid particle  unavailable (no /proc)"),
         }
         if let Some(d) = &self.diffuse {
             println!(

@@ -10,7 +10,8 @@
 //! plate, small sphere; 300–2,500 kg/m³, 4–12 m across) hang 10–22 m above the pool on a
 //! 3 × 3 grid, tilted, over a pool held by a static basin (four 4 m walls rising 6 m above the
 //! water; the sheet says only "pool"). Scene 1 keeps the diffuse pass's default kind constants (its table
-//! gives none). Default sizes keep the paper's geometry at a coarser particle radius.
+//! gives none). Default sizes keep the paper's geometry at a coarser particle radius, with the
+//! cap on diffuse particles scaled to the particle count ([`scaled_cap`]).
 
 use crate::scene::{Block, Body, Diffuse, Domain, KindSpec, Output, Scene, ShapeKind, Simulation};
 use sph_diffuse::Rule;
@@ -118,6 +119,22 @@ fn body(name: &str, shape: ShapeKind, position: [f32; 3]) -> Body {
     }
 }
 
+/// The paper's cap on live diffuse particles, for a run at radius `r` of a scene whose paper
+/// size is `r_paper` and whose fluid has `fluid` particles at `r`: scaled with the particle
+/// count, `cap·(r_paper/r)³`, so a coarser run keeps the paper's ratio of diffuse to fluid
+/// particles — but never below one per fluid particle (at its paper size scene 3 has 1,300
+/// fluid particles per diffuse one, which would leave a coarse run nothing to show) nor above
+/// the paper's cap.
+fn scaled_cap(cap: usize, r_paper: f32, r: f32, fluid: f64) -> usize {
+    let scaled = cap as f64 * (r_paper as f64 / r as f64).powi(3);
+    scaled.max(fluid).min(cap as f64).round() as usize
+}
+
+/// Fluid particles a block of `volume` m³ holds at radius `r`.
+fn count(volume: f64, r: f32) -> f64 {
+    volume / (2.0 * r as f64).powi(3)
+}
+
 fn diffuse(v: [f32; 2], e: [f32; 2], k_max: f32, cap: usize) -> Diffuse {
     Diffuse {
         rule: Rule::Entropy,
@@ -175,7 +192,12 @@ fn scene_one(r: f32, name: &str, obstacle: Body) -> Scene {
             max: [38.4, 38.4, 128.0],
         }],
         body: vec![obstacle],
-        diffuse: Some(diffuse([2.5, 10.0], [0.0, 60.0], 200.0, 990_000)),
+        diffuse: Some(diffuse(
+            [2.5, 10.0],
+            [0.0, 60.0],
+            200.0,
+            scaled_cap(990_000, 0.5, r, count(38.4 * 38.4 * 128.0, r)),
+        )),
         output: Output::default(),
     }
 }
@@ -190,7 +212,8 @@ fn moving_cylinders(r: f32) -> Scene {
         density: Some(500.0),
         ..body(name, ShapeKind::Cylinder, [70.0, 10.0, z])
     };
-    let mut d = diffuse([1.5, 5.0], [2.0, 7.0], 30.0, 650_000);
+    let cap = scaled_cap(650_000, 0.25, r, count(33.0 * 64.0 * 96.0, r));
+    let mut d = diffuse([1.5, 5.0], [2.0, 7.0], 30.0, cap);
     d.emission_range = Some([20.0, 20.0]);
     d.spray = kind(None, 0.5, 0.5);
     d.foam = kind(None, 0.5, 1.0);
@@ -322,7 +345,8 @@ fn falling_bodies(r: f32) -> Scene {
         wall("basin-south", [120.0, 8.0, 70.0], [48.0, 8.0, 2.0]),
         wall("basin-north", [120.0, 8.0, 170.0], [48.0, 8.0, 2.0]),
     ]);
-    let mut d = diffuse([2.0, 8.0], [2.0, 8.0], 30.0, 550_000);
+    let cap = scaled_cap(550_000, 0.025, r, count(96.0 * 10.0 * 96.0, r));
+    let mut d = diffuse([2.0, 8.0], [2.0, 8.0], 30.0, cap);
     d.emission_range = Some([8.5, 8.5]);
     d.spray = kind(None, 0.6, 0.67);
     d.foam = kind(None, 0.6, 1.0);

@@ -67,7 +67,8 @@ impl Layer {
         &self.positions
     }
 
-    /// Velocities (m/s), used by the boundary viscosity.
+    /// Velocities (m/s), used by the boundary viscosity; empty in the static layer, whose
+    /// particles are at rest.
     pub fn velocities(&self) -> &[Vector3<f32>] {
         &self.velocities
     }
@@ -77,7 +78,8 @@ impl Layer {
         &self.volumes
     }
 
-    /// The fluid's force (N) on each particle in the last step (zero in the static layer).
+    /// The fluid's force (N) on each particle in the last step; empty in the static layer,
+    /// whose forces no one applies.
     pub fn forces(&self) -> &[Vector3<f32>] {
         &self.forces
     }
@@ -153,13 +155,16 @@ impl Boundary {
         let layer = &mut self.layers[index];
         let start = layer.positions.len();
         layer.positions.extend_from_slice(points);
-        layer
-            .velocities
-            .extend(std::iter::repeat_n(Vector3::zeros(), points.len()));
         layer.volumes.extend(volumes);
-        layer
-            .forces
-            .extend(std::iter::repeat_n(Vector3::zeros(), points.len()));
+        // Static particles keep no velocity (zero) and no force (never applied).
+        if movable {
+            layer
+                .velocities
+                .extend(std::iter::repeat_n(Vector3::zeros(), points.len()));
+            layer
+                .forces
+                .extend(std::iter::repeat_n(Vector3::zeros(), points.len()));
+        }
         layer.dirty = true;
         self.bodies.push(Body {
             layer: index,
@@ -200,7 +205,12 @@ impl Boundary {
 
     fn part<'a, T>(&'a self, id: BodyId, f: impl Fn(&'a Layer) -> &'a [T]) -> &'a [T] {
         let b = &self.bodies[id.0];
-        &f(&self.layers[b.layer])[b.range.clone()]
+        let column = f(&self.layers[b.layer]);
+        if column.is_empty() {
+            &[]
+        } else {
+            &column[b.range.clone()]
+        }
     }
 
     /// Body `id`'s particle positions (m).
@@ -208,7 +218,7 @@ impl Boundary {
         self.part(id, |l| &l.positions)
     }
 
-    /// Body `id`'s particle velocities (m/s).
+    /// Body `id`'s particle velocities (m/s); empty for a static body (at rest).
     pub fn body_velocities(&self, id: BodyId) -> &[Vector3<f32>] {
         self.part(id, |l| &l.velocities)
     }
@@ -220,7 +230,7 @@ impl Boundary {
 
     /// The force (N) the fluid exerted on each of body `id`'s particles in the last step:
     /// pressure and viscous reaction, the exact opposite of what the particle did to the
-    /// fluid. Gathered for movable bodies only; zero for static ones.
+    /// fluid. Gathered for movable bodies only; empty for static ones.
     pub fn body_forces(&self, id: BodyId) -> &[Vector3<f32>] {
         self.part(id, |l| &l.forces)
     }
@@ -254,7 +264,7 @@ impl Boundary {
 
     pub(crate) fn from_state(state: BoundaryState, cell_size: f32) -> Self {
         let layers = state.layers.map(|l| {
-            let n = l.positions.len();
+            let n = l.velocities.len();
             Layer {
                 positions: l.positions,
                 velocities: l.velocities,
@@ -320,9 +330,11 @@ pub(crate) struct BoundaryState {
 
 impl BoundaryState {
     pub(crate) fn is_consistent(&self) -> bool {
-        let sizes_agree = self.layers.iter().all(|l| {
-            l.velocities.len() == l.positions.len() && l.volumes.len() == l.positions.len()
-        });
+        let [fixed, moving] = &self.layers;
+        let sizes_agree = fixed.velocities.is_empty()
+            && fixed.volumes.len() == fixed.positions.len()
+            && moving.velocities.len() == moving.positions.len()
+            && moving.volumes.len() == moving.positions.len();
         sizes_agree
             && self.bodies.iter().all(|b| {
                 b.layer < 2

@@ -32,8 +32,12 @@ pub type CellCoord = [i32; 3];
 pub struct Grid {
     cell_size: f32,
     inv_cell_size: f32,
-    /// `(sort key, particle index)` scratch, kept to avoid allocation in the step.
-    keys: Vec<(u128, u32)>,
+    /// `(sort key, particle index)` scratch, kept to avoid allocation in the step: 63-bit
+    /// Morton keys while the points span fewer than 2²¹ cells on every axis (16 bytes a
+    /// point), …
+    keys: Vec<(u64, u32)>,
+    /// … 96-bit ones beyond (32 bytes a point).
+    wide_keys: Vec<(u128, u32)>,
     /// Particle indices, grouped by cell, cells in Z-order.
     order: Vec<u32>,
     /// For each particle, the index of its cell in `cell_coords`.
@@ -44,6 +48,22 @@ pub struct Grid {
     cell_starts: Vec<u32>,
     /// Open-addressed hash table of cell indices; `EMPTY` marks a free slot.
     table: Vec<u32>,
+}
+
+/// Fills `keys` with `(key(x_i), i)` and sorts it. Keys are unique (they carry the index), so
+/// the unstable sort is deterministic. After the solver's periodic re-sort the input is nearly
+/// ordered, which this sort exploits.
+fn fill_sorted<K: Ord + Copy + Default + Send + Sync>(
+    keys: &mut Vec<(K, u32)>,
+    positions: &[Vector3<f32>],
+    key: impl Fn(&Vector3<f32>) -> K + Sync,
+) {
+    keys.resize(positions.len(), (K::default(), 0));
+    keys.par_iter_mut()
+        .zip(positions.par_iter())
+        .enumerate()
+        .for_each(|(i, (k, x))| *k = (key(x), i as u32));
+    keys.par_sort_unstable();
 }
 
 /// The cell that holds `x` for cells of edge `1/inv_cell_size`.
@@ -125,38 +145,41 @@ impl Grid {
     pub fn build(&mut self, positions: &[Vector3<f32>]) {
         let n = positions.len();
         let inv = self.inv_cell_size;
-        let coords_min = positions.par_iter().map(|x| cell_coord(x, inv)).reduce(
-            || [i32::MAX; 3],
-            |a, b| [a[0].min(b[0]), a[1].min(b[1]), a[2].min(b[2])],
-        );
-        self.keys.resize(n, (0, 0));
-        self.keys
-            .par_iter_mut()
-            .zip(positions.par_iter())
-            .enumerate()
-            .for_each(|(i, (key, x))| {
+        let (coords_min, coords_max) = positions
+            .par_iter()
+            .map(|x| {
                 let c = cell_coord(x, inv);
-                let off = |a: usize| c[a].wrapping_sub(coords_min[a]) as u32;
-                *key = (morton96(off(0), off(1), off(2)), i as u32);
+                (c, c)
+            })
+            .reduce(
+                || ([i32::MAX; 3], [i32::MIN; 3]),
+                |(a0, a1), (b0, b1)| {
+                    (
+                        std::array::from_fn(|k| a0[k].min(b0[k])),
+                        std::array::from_fn(|k| a1[k].max(b1[k])),
+                    )
+                },
+            );
+        let narrow =
+            (0..3).all(|a| n == 0 || (coords_max[a] as i64 - coords_min[a] as i64) < (1 << 21));
+        let offsets = |x: &Vector3<f32>| {
+            let c = cell_coord(x, inv);
+            std::array::from_fn::<u32, 3, _>(|a| c[a].wrapping_sub(coords_min[a]) as u32)
+        };
+        if narrow {
+            self.wide_keys = Vec::new();
+            fill_sorted(&mut self.keys, positions, |x| {
+                let o = offsets(x);
+                morton96(o[0], o[1], o[2]) as u64
             });
-        // Keys are unique (they carry the index), so the unstable sort is deterministic. After
-        // the solver's periodic re-sort the input is nearly ordered, which this sort exploits.
-        self.keys.par_sort_unstable();
-
-        self.order.clear();
-        self.order.extend(self.keys.iter().map(|k| k.1));
-        self.cell_of.resize(n, 0);
-        self.cell_coords.clear();
-        self.cell_starts.clear();
-        let mut last_key = None;
-        for (k, &(key, i)) in self.keys.iter().enumerate() {
-            if last_key != Some(key) {
-                last_key = Some(key);
-                self.cell_starts.push(k as u32);
-                self.cell_coords
-                    .push(cell_coord(&positions[i as usize], inv));
-            }
-            self.cell_of[i as usize] = (self.cell_coords.len() - 1) as u32;
+            self.cells_from_sorted(positions, true);
+        } else {
+            self.keys = Vec::new();
+            fill_sorted(&mut self.wide_keys, positions, |x| {
+                let o = offsets(x);
+                morton96(o[0], o[1], o[2])
+            });
+            self.cells_from_sorted(positions, false);
         }
         self.cell_starts.push(n as u32);
 
@@ -174,9 +197,47 @@ impl Grid {
     }
 
     /// Frees the sort scratch kept for the next [`Grid::build`]: for a grid that is built once
-    /// (static boundaries) it is 32 bytes per point held for nothing.
+    /// (static boundaries) it is 16 bytes per point held for nothing.
     pub fn release_scratch(&mut self) {
         self.keys = Vec::new();
+        self.wide_keys = Vec::new();
+    }
+
+    /// Groups the sorted keys into cells: `order`, `cell_of`, `cell_coords`, `cell_starts`.
+    fn cells_from_sorted(&mut self, positions: &[Vector3<f32>], narrow: bool) {
+        let n = positions.len();
+        let inv = self.inv_cell_size;
+        let mut order = std::mem::take(&mut self.order);
+        let mut cell_of = std::mem::take(&mut self.cell_of);
+        let mut cell_coords = std::mem::take(&mut self.cell_coords);
+        let mut cell_starts = std::mem::take(&mut self.cell_starts);
+        order.clear();
+        cell_of.resize(n, 0);
+        cell_coords.clear();
+        cell_starts.clear();
+        let mut group = |k: usize, new_cell: bool, i: u32| {
+            order.push(i);
+            if new_cell {
+                cell_starts.push(k as u32);
+                cell_coords.push(cell_coord(&positions[i as usize], inv));
+            }
+            cell_of[i as usize] = (cell_coords.len() - 1) as u32;
+        };
+        if narrow {
+            let keys = &self.keys;
+            for (k, &(key, i)) in keys.iter().enumerate() {
+                group(k, k == 0 || keys[k - 1].0 != key, i);
+            }
+        } else {
+            let keys = &self.wide_keys;
+            for (k, &(key, i)) in keys.iter().enumerate() {
+                group(k, k == 0 || keys[k - 1].0 != key, i);
+            }
+        }
+        self.order = order;
+        self.cell_of = cell_of;
+        self.cell_coords = cell_coords;
+        self.cell_starts = cell_starts;
     }
 
     /// Number of points the grid was built over.

@@ -35,6 +35,7 @@ pub(crate) struct BoundaryLayer<'a> {
     /// Fluid cell → neighbouring cells of this layer.
     pub cells: &'a NeighborCells,
     pub x: &'a [Vector3<f32>],
+    /// Empty for a layer at rest.
     pub v: &'a [Vector3<f32>],
     pub volume: &'a [f32],
 }
@@ -195,7 +196,13 @@ pub(crate) fn accelerations(
                 if layer.x.is_empty() {
                     continue;
                 }
+                let at_rest = layer.v.is_empty();
                 for_each_in(layer.grid, layer.cells.of(cell), |b| {
+                    let vb = if at_rest {
+                        Vector3::zeros()
+                    } else {
+                        layer.v[b]
+                    };
                     if let Some(ab) = boundary_pair_acceleration(
                         p,
                         &xi,
@@ -203,7 +210,7 @@ pub(crate) fn accelerations(
                         rho_i,
                         pr_i,
                         &layer.x[b],
-                        &layer.v[b],
+                        &vb,
                         layer.volume[b],
                     ) {
                         a += ab;

@@ -88,7 +88,8 @@ pub struct World {
     fluid_boundary: [NeighborCells; 2],
     /// Moving-layer cell → neighbouring fluid cells.
     boundary_fluid: NeighborCells,
-    scratch: Vec<Vector3<f32>>,
+    /// Flags of the in-place Z-order permutation.
+    visited: Vec<bool>,
     time: f64,
     steps: u64,
     frames: u64,
@@ -336,7 +337,7 @@ impl World {
             fluid_fluid: NeighborCells::default(),
             fluid_boundary: Default::default(),
             boundary_fluid: NeighborCells::default(),
-            scratch: Vec::new(),
+            visited: Vec::new(),
             time: 0.0,
             steps: 0,
             frames: 0,
@@ -710,12 +711,11 @@ impl World {
     fn sort_and_rebuild(&mut self, resort: bool) {
         self.grid.build(&self.positions);
         if resort {
+            // Permuted in place along the permutation's cycles: one flag per particle
+            // instead of a second copy of each array.
             let order = self.grid.order();
             for array in [&mut self.positions, &mut self.velocities] {
-                self.scratch.clear();
-                self.scratch
-                    .extend(order.iter().map(|&i| array[i as usize]));
-                std::mem::swap(array, &mut self.scratch);
+                permute_in_place(array, order, &mut self.visited);
             }
             self.grid.build(&self.positions);
         }
@@ -737,6 +737,29 @@ impl World {
             self.boundary.layers()[Boundary::MOVING]
                 .grid()
                 .neighbor_cells(&self.grid, &mut self.boundary_fluid);
+        }
+    }
+}
+
+/// Reorders `v` so that `v_new[k] = v_old[order[k]]`, following the permutation's cycles.
+fn permute_in_place<T: Copy>(v: &mut [T], order: &[u32], visited: &mut Vec<bool>) {
+    visited.clear();
+    visited.resize(v.len(), false);
+    for start in 0..v.len() {
+        if visited[start] {
+            continue;
+        }
+        let first = v[start];
+        let mut k = start;
+        loop {
+            visited[k] = true;
+            let src = order[k] as usize;
+            if src == start {
+                v[k] = first;
+                break;
+            }
+            v[k] = v[src];
+            k = src;
         }
     }
 }
