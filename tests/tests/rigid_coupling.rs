@@ -82,6 +82,107 @@ fn momentum_of_fluid_and_body_changes_only_by_gravity() {
     );
 }
 
+#[test]
+fn momentum_with_walls_changes_by_gravity_and_the_walls_push() {
+    // A dam break in a tank that is itself a coupled (kinematic, unmoving) body, so the
+    // fluid's force on its walls is read back: a floating box is pushed downstream, and fluid
+    // plus box gain exactly gravity's impulse plus the walls' (minus the fluid's force on
+    // them), step by step.
+    let r = 0.0125_f32;
+    let (lx, ly, lz) = (1.2_f32, 0.5_f32, 0.3_f32);
+    let mut config = Config::new(r, Aabb::new([-0.2; 3], [lx + 0.2, ly + 0.2, lz + 0.2]));
+    config.walls = false;
+    config.speed_of_sound = Some(30.0);
+    config.fluid.push(Aabb::new([0.0; 3], [0.3, 0.3, lz]));
+    // A 0.1 m layer downstream for the box to float on, clear of the floor.
+    config.fluid.push(Aabb::new([0.3, 0.0, 0.0], [lx, 0.1, lz]));
+    let mut fluid = World::new(config).expect("valid");
+    let mut coupling = Coupling::new(PhysicsWorld::new(), &fluid);
+    // The tank: floor and four walls, 0.1 m thick, inner faces on the water's box.
+    let t = 0.05_f32;
+    let tank = coupling
+        .physics_mut()
+        .insert_body(RigidBodyBuilder::kinematic_velocity_based());
+    for (c, h) in [
+        (
+            [0.5 * lx, -t, 0.5 * lz],
+            [0.5 * lx + 2.0 * t, t, 0.5 * lz + 2.0 * t],
+        ),
+        ([-t, 0.5 * ly, 0.5 * lz], [t, 0.5 * ly, 0.5 * lz + 2.0 * t]),
+        (
+            [lx + t, 0.5 * ly, 0.5 * lz],
+            [t, 0.5 * ly, 0.5 * lz + 2.0 * t],
+        ),
+        ([0.5 * lx, 0.5 * ly, -t], [0.5 * lx, 0.5 * ly, t]),
+        ([0.5 * lx, 0.5 * ly, lz + t], [0.5 * lx, 0.5 * ly, t]),
+    ] {
+        let physics = coupling.physics_mut();
+        let collider = ColliderBuilder::cuboid(h[0], h[1], h[2])
+            .translation(Vector::from(c))
+            .build();
+        physics
+            .colliders
+            .insert_with_parent(collider, tank, &mut physics.bodies);
+    }
+    // Draft 0.04 m at 400 kg/m³: it floats 6 cm above the floor.
+    let (boxed, box_collider) = coupling.physics_mut().insert(
+        RigidBodyBuilder::dynamic().translation(Vector::new(0.7, 0.11, 0.5 * lz)),
+        ColliderBuilder::cuboid(0.05, 0.05, 0.08).density(400.0),
+    );
+    coupling
+        .add_body(&mut fluid, "tank", tank)
+        .expect("coupled");
+    coupling
+        .add_body(&mut fluid, "box", boxed)
+        .expect("coupled");
+    let m = fluid.particle_mass() as f64;
+    let box_mass = coupling.physics().bodies[boxed].mass() as f64;
+    let total_mass = m * fluid.positions().len() as f64 + box_mass;
+    let momentum = |fluid: &World, coupling: &Coupling| {
+        let v = coupling.physics().bodies[boxed].linvel();
+        fluid
+            .velocities()
+            .iter()
+            .fold(Vector3::<f64>::zeros(), |s, u| s + u.cast::<f64>() * m)
+            + Vector3::new(v.x as f64, v.y as f64, v.z as f64) * box_mass
+    };
+    let p0 = momentum(&fluid, &coupling);
+    let g = Vector3::new(0.0, -9.81f64, 0.0);
+    let mut walls_impulse = Vector3::<f64>::zeros();
+    let mut gravity_impulse = Vector3::<f64>::zeros();
+    let x0 = coupling.physics().bodies[boxed].translation().x;
+    while fluid.time() < 0.5 {
+        let info = coupling.step(&mut fluid).expect("stable");
+        // The balance below holds while Rapier's contacts play no part.
+        assert!(
+            !coupling
+                .physics()
+                .contact_pairs_with(box_collider)
+                .any(|c| c.has_any_active_contact()),
+            "the box touched the tank at t = {}",
+            fluid.time()
+        );
+        // What the fluid did to the tank in this step; the tank did the opposite to it.
+        let f = coupling.bodies()[0].fluid_force();
+        walls_impulse -= Vector3::new(f.x as f64, f.y as f64, f.z as f64) * info.dt as f64;
+        gravity_impulse += g * (total_mass * info.dt as f64);
+    }
+    let p = momentum(&fluid, &coupling);
+    let expected = p0 + gravity_impulse + walls_impulse;
+    let moved = coupling.physics().bodies[boxed].translation().x - x0;
+    println!(
+        "momentum {p:?}, expected {expected:?} (gravity {gravity_impulse:?}, walls \
+         {walls_impulse:?}); the box moved {moved:.3} m"
+    );
+    assert!(moved > 0.05, "the box moved only {moved} m");
+    let error = (p - expected).norm();
+    assert!(
+        error < 1e-3 * gravity_impulse.norm(),
+        "momentum off by {error} kg·m/s against a gravity impulse of {}",
+        gravity_impulse.norm()
+    );
+}
+
 fn tank(r: f32, size: [f32; 3], water: Aabb) -> (World, Coupling) {
     let mut config = Config::new(r, Aabb::new([0.0; 3], size));
     config.fluid.push(water);
