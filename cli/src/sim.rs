@@ -288,22 +288,5 @@ fn mesh(
 fn torus(big: f32, small: f32, spacing: f32) -> (Vec<Vector>, Vec<[u32; 3]>) {
     let n = ((TAU * (big + small) / spacing).ceil() as u32).clamp(24, 720);
     let m = ((TAU * small / spacing).ceil() as u32).clamp(12, 180);
-    let mut v = Vec::with_capacity((n * m) as usize);
-    for i in 0..n {
-        let a = TAU * i as f32 / n as f32;
-        for j in 0..m {
-            let b = TAU * j as f32 / m as f32;
-            let rho = big + small * b.cos();
-            v.push(Vector::new(rho * a.cos(), small * b.sin(), rho * a.sin()));
-        }
-    }
-    let k = |i: u32, j: u32| (i % n) * m + (j % m);
-    let mut t = Vec::with_capacity((2 * n * m) as usize);
-    for i in 0..n {
-        for j in 0..m {
-            t.push([k(i, j), k(i, j + 1), k(i + 1, j)]);
-            t.push([k(i + 1, j), k(i, j + 1), k(i + 1, j + 1)]);
-        }
-    }
-    (v, t)
+    sph_rigid_couple::torus(big, small, n, m)
 }

@@ -348,9 +348,9 @@ fn same_data(a: &[Frame], b: &[Frame]) {
     }
 }
 
-#[test]
-fn killed_and_resumed_runs_end_bit_identical() {
-    let full = temp("full.mcap");
+/// The frames of the run never interrupted.
+fn uninterrupted(name: &str) -> Vec<Frame> {
+    let full = temp(name);
     let o = sph()
         .args(RESUMABLE)
         .args(["--checkpoint-every", "0"])
@@ -359,9 +359,14 @@ fn killed_and_resumed_runs_end_bit_identical() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let reference = frames(&full);
-    // Killed at three moments: before the first checkpoint's frame has been reached twice
-    // over, in the middle, and late. A kill before any checkpoint has nothing to resume.
+    frames(&full)
+}
+
+#[test]
+fn killed_and_resumed_runs_end_bit_identical() {
+    let reference = uninterrupted("full.mcap");
+    // Killed early (just after the second checkpoint), in the middle and late; a kill before
+    // the first checkpoint would leave nothing to resume.
     for (k, wait_frames) in [12usize, 40, 75].into_iter().enumerate() {
         let out = temp(&format!("killed-{k}.mcap"));
         let ckpt = out.with_extension("ckpt");
@@ -414,15 +419,7 @@ fn killed_and_resumed_runs_end_bit_identical() {
 
 #[test]
 fn ctrl_c_writes_a_checkpoint_that_resumes() {
-    let full = temp("full-int.mcap");
-    let o = sph()
-        .args(RESUMABLE)
-        .args(["--checkpoint-every", "0"])
-        .arg("--out")
-        .arg(&full)
-        .output()
-        .unwrap();
-    assert!(o.status.success());
+    let reference = uninterrupted("full-int.mcap");
     let out = temp("interrupted.mcap");
     let mut child = sph()
         .args(RESUMABLE)
@@ -461,7 +458,7 @@ fn ctrl_c_writes_a_checkpoint_that_resumes() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    same_data(&frames(&full), &frames(&out));
+    same_data(&reference, &frames(&out));
 }
 
 #[test]

@@ -16,6 +16,6 @@ pub mod sampling;
 
 pub use coupling::{CoupledBody, Coupling};
 pub use error::CouplingError;
-pub use obj::{load_obj, parse_obj};
+pub use obj::{load_obj, parse_obj, torus};
 pub use rapier3d;
 pub use sampling::{Sampling, sample_shape};

@@ -1,4 +1,5 @@
-//! Triangle meshes from Wavefront OBJ files (through `tobj`), for mesh colliders.
+//! Triangle meshes for mesh colliders: from Wavefront OBJ files (through `tobj`), and the
+//! torus.
 
 use crate::CouplingError;
 use rapier3d::math::Vector;
@@ -46,4 +47,28 @@ pub fn parse_obj(reader: &mut impl BufRead) -> Result<(Vec<Vector>, Vec<[u32; 3]
         return Err("no triangle in the file".into());
     }
     Ok((vertices, triangles))
+}
+
+/// A closed torus about `y`, wound outward: ring radius `big`, tube radius `small`, `n`
+/// segments around the ring and `m` around the tube.
+pub fn torus(big: f32, small: f32, n: u32, m: u32) -> (Vec<Vector>, Vec<[u32; 3]>) {
+    use std::f32::consts::TAU;
+    let mut v = Vec::with_capacity((n * m) as usize);
+    for i in 0..n {
+        let a = TAU * i as f32 / n as f32;
+        for j in 0..m {
+            let b = TAU * j as f32 / m as f32;
+            let rho = big + small * b.cos();
+            v.push(Vector::new(rho * a.cos(), small * b.sin(), rho * a.sin()));
+        }
+    }
+    let k = |i: u32, j: u32| (i % n) * m + (j % m);
+    let mut t = Vec::with_capacity((2 * n * m) as usize);
+    for i in 0..n {
+        for j in 0..m {
+            t.push([k(i, j), k(i, j + 1), k(i + 1, j)]);
+            t.push([k(i + 1, j), k(i, j + 1), k(i + 1, j + 1)]);
+        }
+    }
+    (v, t)
 }

@@ -451,28 +451,6 @@ mod tests {
     use super::*;
     use rapier3d::parry::shape::{SharedShape, TriMeshFlags};
 
-    /// A closed torus about y: ring radius `big`, tube radius `small`.
-    fn torus(big: f32, small: f32, n: u32, m: u32) -> (Vec<Vector>, Vec<[u32; 3]>) {
-        let mut v = Vec::new();
-        for i in 0..n {
-            let a = TAU * i as f32 / n as f32;
-            for j in 0..m {
-                let b = TAU * j as f32 / m as f32;
-                let rho = big + small * b.cos();
-                v.push(Vector::new(rho * a.cos(), small * b.sin(), rho * a.sin()));
-            }
-        }
-        let mut t = Vec::new();
-        for i in 0..n {
-            for j in 0..m {
-                let k = |i: u32, j: u32| (i % n) * m + (j % m);
-                t.push([k(i, j), k(i, j + 1), k(i + 1, j)]);
-                t.push([k(i + 1, j), k(i, j + 1), k(i + 1, j + 1)]);
-            }
-        }
-        (v, t)
-    }
-
     /// Test shapes with the interior angle of their sharpest edge (π where there is none).
     fn shapes() -> Vec<(&'static str, SharedShape, f32)> {
         let octahedron = SharedShape::convex_hull(&[
@@ -484,7 +462,7 @@ mod tests {
             Vector::new(0.0, 0.0, -0.25),
         ])
         .unwrap();
-        let (tv, tt) = torus(0.3, 0.1, 48, 16);
+        let (tv, tt) = crate::torus(0.3, 0.1, 48, 16);
         let right = FRAC_PI_2;
         vec![
             ("ball", SharedShape::ball(0.2), PI),
