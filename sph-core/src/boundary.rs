@@ -10,8 +10,8 @@
 //! [`Boundary::body_forces`] so that a rigid-body engine can apply it.
 //!
 //! A movable body keeps its particle count; its owner rewrites positions and velocities
-//! every step through [`Boundary::body_motion_mut`]. Volumes are computed once, in the
-//! body's own frame, and are invariant under its rigid motion.
+//! every step through [`Boundary::body_motion_mut`]. Volumes are computed once, when
+//! the body is added, over its own particles; they are invariant under its rigid motion.
 
 use crate::{CubicSpline, Grid};
 use nalgebra::Vector3;
