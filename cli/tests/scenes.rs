@@ -25,6 +25,19 @@ fn frames(path: &Path) -> Vec<Frame> {
     all.frames
 }
 
+/// Runs the scene file `file` into `out`, which must succeed.
+fn run_quietly(file: &Path, out: &Path) {
+    let o = sph()
+        .arg("run")
+        .arg(file)
+        .arg("--quiet")
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
 /// Tiny sizes: each preset's geometry at a coarse radius, for a few frames.
 const TINY: &[(&str, &str, &str)] = &[
     ("dam-break-sphere", "4", "0.3"),
@@ -256,15 +269,7 @@ fn bad_scene_files_name_the_key_and_line() {
     // The good file itself runs.
     let file = dir.join("good.toml");
     std::fs::write(&file, GOOD).unwrap();
-    let o = sph()
-        .arg("run")
-        .arg(&file)
-        .arg("--quiet")
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    run_quietly(&file, &out);
 }
 
 #[test]
@@ -283,15 +288,7 @@ fn a_mesh_body_from_an_obj_file() {
     let file = dir.join("mesh.toml");
     std::fs::write(&file, scene).unwrap();
     let out = dir.join("mesh.mcap");
-    let o = sph()
-        .arg("run")
-        .arg(&file)
-        .arg("--quiet")
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    run_quietly(&file, &out);
     let got = frames(&out);
     match &got[0].bodies[0].shape {
         sph_io::Shape::Mesh {

@@ -160,24 +160,9 @@ impl DiffuseParticles {
     /// 64 MB. Skipped if the particles span more than 2²¹ cells on an axis.
     pub(crate) fn sort_by_cell(&mut self, h: f32, keys: &mut Vec<(u64, u32)>) {
         use rayon::prelude::*;
-        use sph_core::grid::{cell_coord, morton96};
+        use sph_core::grid::{cell_bounds, cell_coord, morton96};
         let inv = 1.0 / h;
-        let min = self
-            .positions
-            .par_iter()
-            .map(|x| cell_coord(x, inv))
-            .reduce(
-                || [i32::MAX; 3],
-                |a, b| [a[0].min(b[0]), a[1].min(b[1]), a[2].min(b[2])],
-            );
-        let max = self
-            .positions
-            .par_iter()
-            .map(|x| cell_coord(x, inv))
-            .reduce(
-                || [i32::MIN; 3],
-                |a, b| [a[0].max(b[0]), a[1].max(b[1]), a[2].max(b[2])],
-            );
+        let (min, max) = cell_bounds(&self.positions, inv);
         if (0..3).any(|a| (max[a] as i64 - min[a] as i64) >= 1 << 21) {
             return;
         }

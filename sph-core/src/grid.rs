@@ -50,6 +50,26 @@ pub struct Grid {
     table: Vec<u32>,
 }
 
+/// The smallest and largest cell coordinates of `positions` on each axis, for cells of edge
+/// `1/inv_cell_size` (`([i32::MAX; 3], [i32::MIN; 3])` for no position).
+pub fn cell_bounds(positions: &[Vector3<f32>], inv_cell_size: f32) -> (CellCoord, CellCoord) {
+    positions
+        .par_iter()
+        .map(|x| {
+            let c = cell_coord(x, inv_cell_size);
+            (c, c)
+        })
+        .reduce(
+            || ([i32::MAX; 3], [i32::MIN; 3]),
+            |(a0, a1), (b0, b1)| {
+                (
+                    std::array::from_fn(|k| a0[k].min(b0[k])),
+                    std::array::from_fn(|k| a1[k].max(b1[k])),
+                )
+            },
+        )
+}
+
 /// Fills `keys` with `(key(x_i), i)` and sorts it. Keys are unique (they carry the index), so
 /// the unstable sort is deterministic. After the solver's periodic re-sort the input is nearly
 /// ordered, which this sort exploits.
@@ -145,21 +165,7 @@ impl Grid {
     pub fn build(&mut self, positions: &[Vector3<f32>]) {
         let n = positions.len();
         let inv = self.inv_cell_size;
-        let (coords_min, coords_max) = positions
-            .par_iter()
-            .map(|x| {
-                let c = cell_coord(x, inv);
-                (c, c)
-            })
-            .reduce(
-                || ([i32::MAX; 3], [i32::MIN; 3]),
-                |(a0, a1), (b0, b1)| {
-                    (
-                        std::array::from_fn(|k| a0[k].min(b0[k])),
-                        std::array::from_fn(|k| a1[k].max(b1[k])),
-                    )
-                },
-            );
+        let (coords_min, coords_max) = cell_bounds(positions, inv);
         let narrow =
             (0..3).all(|a| n == 0 || (coords_max[a] as i64 - coords_min[a] as i64) < (1 << 21));
         let offsets = |x: &Vector3<f32>| {
