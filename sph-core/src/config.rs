@@ -73,6 +73,10 @@ pub struct Config {
     /// `r` inside each face.
     pub fluid: Vec<Aabb>,
     /// Re-sort the particle arrays along the Z-order curve every this many steps (≥ 1).
+    /// Default 1: the density and force passes pack each cell's neighbour candidates once
+    /// and reuse them for all of the cell's particles, which needs those particles adjacent
+    /// in the arrays; with sorting every step they always are, and the sort itself costs
+    /// less than the repacking a stale order causes (README, performance table).
     pub sort_interval: u32,
     /// Largest allowed density error `(ρ − ρ0)/ρ0` of any particle (a fraction); past it a step
     /// fails with [`crate::StepError::DensityError`]. Default 0.3: where water hits a wall at
@@ -100,7 +104,7 @@ impl Config {
             domain,
             walls: true,
             fluid: Vec::new(),
-            sort_interval: 16,
+            sort_interval: 1,
             max_density_error: 0.3,
         }
     }

@@ -7,6 +7,9 @@
 //! maps a cell to its place in that list. Memory is proportional to the number of particles,
 //! not to the volume of the domain, and the domain may be unbounded.
 //!
+//! Where the points' bounding box holds only a few cells per point (a fluid in its tank), a
+//! dense table over the box replaces the hash table: a look-up is then one load.
+//!
 //! Two choices differ from the paper, both documented here:
 //! - the hash table uses open addressing with linear probing (the paper chains per bucket);
 //!   collisions are resolved by comparing the full cell coordinates, so far-apart cells that
@@ -46,9 +49,22 @@ pub struct Grid {
     cell_coords: Vec<CellCoord>,
     /// `order[cell_starts[c]..cell_starts[c + 1]]` are the particles of cell `c`.
     cell_starts: Vec<u32>,
-    /// Open-addressed hash table of cell indices; `EMPTY` marks a free slot.
+    /// Open-addressed hash table of cell indices; `EMPTY` marks a free slot. Empty while
+    /// `dense` is in use.
     table: Vec<u32>,
+    /// Where the points' bounding box holds few cells per point: the cell index of every
+    /// cell of the box, x fastest (`EMPTY` for empty cells), so that a look-up is one load.
+    dense: Vec<u32>,
+    /// Smallest cell coordinates and extent (in cells) of the box `dense` covers.
+    dense_min: CellCoord,
+    dense_extent: [u32; 3],
 }
+
+/// A bounding box of at most this many cells per point, plus a constant, gets a dense
+/// look-up table (at most 16 bytes a point): a dam break spread over its tank has about
+/// 2.5 cells of the box per fluid particle.
+const DENSE_CELLS_PER_POINT: u64 = 4;
+const DENSE_CELLS_EXTRA: u64 = 4096;
 
 /// The smallest and largest cell coordinates of `positions` on each axis, for cells of edge
 /// `1/inv_cell_size` (`([i32::MAX; 3], [i32::MIN; 3])` for no position).
@@ -189,6 +205,25 @@ impl Grid {
         }
         self.cell_starts.push(n as u32);
 
+        let extent: [u64; 3] = std::array::from_fn(|a| {
+            (coords_max[a] as i64 - coords_min[a] as i64 + 1).max(0) as u64
+        });
+        let box_cells = extent[0]
+            .saturating_mul(extent[1])
+            .saturating_mul(extent[2]);
+        if n > 0 && box_cells <= DENSE_CELLS_PER_POINT * n as u64 + DENSE_CELLS_EXTRA {
+            self.table.clear();
+            self.dense_min = coords_min;
+            self.dense_extent = extent.map(|e| e as u32);
+            self.dense.clear();
+            self.dense.resize(box_cells as usize, EMPTY);
+            for (c, coord) in self.cell_coords.iter().enumerate() {
+                let slot = self.dense_slot(coord).expect("a cell of the box");
+                self.dense[slot] = c as u32;
+            }
+            return;
+        }
+        self.dense.clear();
         let size = (2 * self.cell_coords.len()).next_power_of_two().max(16);
         self.table.clear();
         self.table.resize(size, EMPTY);
@@ -199,6 +234,34 @@ impl Grid {
                 slot = (slot + 1) & mask;
             }
             self.table[slot] = c as u32;
+        }
+    }
+
+    /// The place of `coord` in the dense table, if it lies in its box.
+    #[inline]
+    fn dense_slot(&self, coord: &CellCoord) -> Option<usize> {
+        let mut slot = 0_usize;
+        for a in (0..3).rev() {
+            let o = (coord[a] as i64 - self.dense_min[a] as i64) as u64;
+            if o >= self.dense_extent[a] as u64 {
+                return None;
+            }
+            slot = slot * self.dense_extent[a] as usize + o as usize;
+        }
+        Some(slot)
+    }
+
+    /// Makes the grid describe its point set after the caller re-ordered it by
+    /// [`Grid::order`] (the Z-order sort): particle `k` is now the one that was `order[k]`.
+    /// The cells are unchanged, so this is exactly what [`Grid::build`] over the re-ordered
+    /// points would give — the order becomes the identity — without a second sort.
+    pub fn renumber_sorted(&mut self) {
+        for (k, o) in self.order.iter_mut().enumerate() {
+            *o = k as u32;
+        }
+        for c in 0..self.cell_coords.len() {
+            let range = self.cell_range(c);
+            self.cell_of[range].fill(c as u32);
         }
     }
 
@@ -288,6 +351,10 @@ impl Grid {
     /// The index of the non-empty cell with coordinates `coord`, if any.
     #[inline]
     pub fn find(&self, coord: &CellCoord) -> Option<usize> {
+        if !self.dense.is_empty() {
+            let c = self.dense[self.dense_slot(coord)?];
+            return (c != EMPTY).then_some(c as usize);
+        }
         if self.table.is_empty() {
             return None;
         }
@@ -334,6 +401,12 @@ impl Grid {
     /// step, it spares each particle 27 hash look-ups per pass.
     pub fn neighbor_cells(&self, other: &Grid, out: &mut NeighborCells) {
         debug_assert_eq!(self.cell_size, other.cell_size);
+        if other.is_empty() {
+            // Every list would be empty: hold none (27 × 4 bytes a cell saved).
+            out.cells = Vec::new();
+            out.lens = Vec::new();
+            return;
+        }
         let n = self.cell_count();
         out.cells.resize(n, [EMPTY; 27]);
         out.lens.resize(n, 0);
@@ -363,10 +436,13 @@ pub struct NeighborCells {
 }
 
 impl NeighborCells {
-    /// The neighbouring cells of cell `c`.
+    /// The neighbouring cells of cell `c` (none when the other grid is empty).
     #[inline]
     pub fn of(&self, c: usize) -> &[u32] {
-        &self.cells[c][..self.lens[c] as usize]
+        match self.cells.get(c) {
+            Some(list) => &list[..self.lens[c] as usize],
+            None => &[],
+        }
     }
 }
 
@@ -465,6 +541,27 @@ mod tests {
             }
             check(&all, 0.1);
         }
+    }
+
+    #[test]
+    fn renumbering_equals_a_rebuild_over_the_sorted_points() {
+        let points: Vec<_> = (0..500)
+            .map(|k| {
+                let f = k as f32;
+                Vector3::new((f * 0.37).sin(), (f * 0.11).cos(), (f * 0.71).sin() * 0.5)
+            })
+            .collect();
+        let mut grid = Grid::new(0.2);
+        grid.build(&points);
+        let sorted: Vec<_> = grid.order().iter().map(|&j| points[j as usize]).collect();
+        grid.renumber_sorted();
+        let mut fresh = Grid::new(0.2);
+        fresh.build(&sorted);
+        assert_eq!(grid.order(), fresh.order());
+        assert_eq!(grid.cell_of, fresh.cell_of);
+        assert_eq!(grid.cell_coords, fresh.cell_coords);
+        assert_eq!(grid.cell_starts, fresh.cell_starts);
+        assert_eq!((&grid.table, &grid.dense), (&fresh.table, &fresh.dense));
     }
 
     #[test]

@@ -12,6 +12,7 @@
 //! (`scheme.md` §1, the paper's eq. 5 uses it for density, eq. 6 its gradient for pressure.)
 
 use nalgebra::Vector3;
+use wide::f32x8;
 
 /// Cubic spline kernel with compact support radius `h`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -88,6 +89,36 @@ impl CubicSpline {
             -self.grad_factor * t * t
         };
         dwdr / r
+    }
+
+    /// `W` at eight squared distances at once, without branches (both pieces are computed
+    /// and one is selected), for the lane loops of [`crate::lanes`]. Bit-equal to
+    /// [`CubicSpline::w`]`(√r2)` inside the support, 0 outside it.
+    #[inline(always)]
+    pub fn w_lanes(&self, r2: f32x8) -> f32x8 {
+        let q = r2.sqrt() * f32x8::splat(self.inv_h);
+        let q2 = q * q;
+        let t = (f32x8::ONE - q).max(f32x8::ZERO);
+        let sigma = f32x8::splat(self.sigma);
+        let inner = sigma * (f32x8::splat(6.0) * (q2 * q - q2) + f32x8::ONE);
+        let outer = sigma * f32x8::splat(2.0) * t * t * t;
+        q.simd_le(f32x8::HALF).bitselect(inner, outer)
+    }
+
+    /// [`CubicSpline::grad_over_r`] at eight squared distances at once, without branches
+    /// (see [`CubicSpline::w_lanes`]). Bit-equal inside the support; ±0 outside it and at
+    /// `r = 0`.
+    #[inline(always)]
+    pub fn grad_over_r_lanes(&self, r2: f32x8) -> f32x8 {
+        let r = r2.sqrt();
+        let q = r * f32x8::splat(self.inv_h);
+        let t = (f32x8::ONE - q).max(f32x8::ZERO);
+        let gf = f32x8::splat(self.grad_factor);
+        let inner = gf * q * (f32x8::splat(3.0) * q - f32x8::splat(2.0));
+        let outer = -gf * t * t;
+        let g = q.simd_le(f32x8::HALF).bitselect(inner, outer) / r;
+        r.simd_gt(f32x8::splat(1e-9 * self.h))
+            .bitselect(g, f32x8::ZERO)
     }
 
     /// `h²`, for distance tests against squared lengths.
@@ -189,5 +220,29 @@ mod tests {
         let a = Vector3::new(0.011_f32, -0.017, 0.004);
         let b = -a;
         assert_eq!(k.grad(&a, a.norm()), -k.grad(&b, b.norm()));
+    }
+
+    #[test]
+    fn lane_forms_equal_the_scalar_ones() {
+        let k = CubicSpline::new(0.05);
+        // Through both pieces, the joint at q = ½, the edge of the support and beyond.
+        let r: Vec<f32> = (0..1208).map(|n| n as f32 * 0.05 / 1000.0).collect();
+        for chunk in r.chunks(8) {
+            let r2: [f32; 8] = std::array::from_fn(|l| chunk[l] * chunk[l]);
+            let (w, g) = (
+                k.w_lanes(f32x8::new(r2)),
+                k.grad_over_r_lanes(f32x8::new(r2)),
+            );
+            let lanes = r2.iter().zip(w.as_array()).zip(g.as_array());
+            for ((&r2, &w), &g) in lanes {
+                let r = r2.sqrt();
+                assert_eq!(w, k.w(r), "W at r = {r}");
+                assert_eq!(g.abs(), k.grad_over_r(r).abs(), "∇W/r at r = {r}");
+            }
+        }
+        // Padding lanes sit 10¹⁸ m away: finite, zero.
+        let far = f32x8::splat(3.0e36);
+        assert_eq!(k.w_lanes(far), f32x8::ZERO);
+        assert_eq!(k.grad_over_r_lanes(far).abs(), f32x8::ZERO);
     }
 }

@@ -4,11 +4,14 @@
 //!
 //! Every function gathers: each fluid particle sums over its own neighbours, in the fixed
 //! order the grid gives, and writes only its own entry. There are no atomics and the result
-//! does not depend on the number of threads.
+//! does not depend on the number of threads. The density and force passes run their sums
+//! cell by cell over packed candidates ([`crate::lanes`]).
 
+use crate::lanes::{self, CellReach, Lane, Packed};
 use crate::{CubicSpline, Grid, NeighborCells};
 use nalgebra::Vector3;
 use rayon::prelude::*;
+use std::cell::RefCell;
 
 /// Work per rayon task, in particles: large enough to amortise scheduling.
 pub(crate) const MIN_CHUNK: usize = 256;
@@ -49,6 +52,15 @@ pub(crate) struct Neighbourhood<'a> {
     pub boundary: [BoundaryLayer<'a>; 2],
 }
 
+/// Number of particles of `grid` in `cells`.
+#[inline]
+fn count_in(grid: &Grid, cells: &[u32]) -> usize {
+    cells
+        .iter()
+        .map(|&c| grid.cell_range(c as usize).len())
+        .sum()
+}
+
 /// Calls `f(j)` for every particle of `grid` in `cells`.
 #[inline(always)]
 pub(crate) fn for_each_in(grid: &Grid, cells: &[u32], mut f: impl FnMut(usize)) {
@@ -68,6 +80,77 @@ pub fn tait_pressure(density: f32, rest_density: f32, stiffness: f32) -> f32 {
     (stiffness * (ratio.powi(7) - 1.0)).max(0.0)
 }
 
+/// Particles per rayon task of the gathering passes: large enough to amortise scheduling and
+/// the packing of a chunk's first cell, small enough to balance two threads.
+const CHUNK: usize = 512;
+
+thread_local! {
+    /// Candidates of the density pass: position and `m_j` (fluid) or `ρ0·V_b` (boundary),
+    /// and the cell they were packed for.
+    static DENSITY_SCRATCH: RefCell<(Packed<4>, Option<usize>)> = RefCell::default();
+    /// Candidates of the force pass, fluid and boundary.
+    static FORCE_SCRATCH: RefCell<ForceScratch> = RefCell::default();
+}
+
+#[derive(Default)]
+struct ForceScratch {
+    /// The cell the candidates were packed for.
+    cell: Option<usize>,
+    /// Position, velocity, `p_j/ρ_j²`, `ρ_j`.
+    fluid: Packed<8>,
+    /// Position, velocity (zero in the static layer), `Ψ_b = ρ0·V_b`.
+    boundary: Packed<7>,
+}
+
+/// Packs the density candidates of `cell`: its fluid neighbours weighted by `m`, then each
+/// boundary layer's particles weighted by `Ψ_b`.
+fn pack_density(
+    p: &Params,
+    nb: &Neighbourhood,
+    x: &[Vector3<f32>],
+    cell: usize,
+    pk: &mut Packed<4>,
+) {
+    let fluid_cells = nb.fluid_fluid.of(cell);
+    let mut n = count_in(nb.fluid, fluid_cells);
+    for layer in &nb.boundary {
+        n += count_in(layer.grid, layer.cells.of(cell));
+    }
+    pk.start(n);
+    let mut k = 0;
+    for_each_in(nb.fluid, fluid_cells, |j| {
+        let xj = x[j];
+        pk.set(k, [xj.x, xj.y, xj.z, p.mass]);
+        k += 1;
+    });
+    for layer in &nb.boundary {
+        for_each_in(layer.grid, layer.cells.of(cell), |b| {
+            let xb = layer.x[b];
+            pk.set(k, [xb.x, xb.y, xb.z, p.rest_density * layer.volume[b]]);
+            k += 1;
+        });
+    }
+    pk.finish(k);
+}
+
+/// `Σ_j w_j W(|x_i − x_j|)` over packed candidates.
+#[inline]
+fn weighted_kernel_sum(kernel: &CubicSpline, xi: &Vector3<f32>, pk: &Packed<4>) -> f32 {
+    let (px, py, pz) = (Lane::splat(xi.x), Lane::splat(xi.y), Lane::splat(xi.z));
+    let mut acc = Lane::ZERO;
+    let cols = pk
+        .col(0)
+        .iter()
+        .zip(pk.col(1))
+        .zip(pk.col(2))
+        .zip(pk.col(3));
+    for (((&bx, &by), &bz), &bw) in cols {
+        let (dx, dy, dz) = (px - bx, py - by, pz - bz);
+        acc += bw * kernel.w_lanes(dx * dx + dy * dy + dz * dz);
+    }
+    lanes::sum(acc)
+}
+
 /// Density by summation, `ρ_i = Σ_j m_j W_ij + Σ_b Ψ_b W_ib` (the paper's eq. 5 with the
 /// boundary term of Akinci 2012, eq. 6), then pressure (eq. 3) and `p_i/ρ_i²`.
 #[allow(clippy::too_many_arguments)]
@@ -80,38 +163,27 @@ pub(crate) fn density_pressure(
     pressure_term: &mut [f32],
 ) {
     density
-        .par_iter_mut()
-        .zip(pressure.par_iter_mut())
-        .zip(pressure_term.par_iter_mut())
+        .par_chunks_mut(CHUNK)
+        .zip(pressure.par_chunks_mut(CHUNK))
+        .zip(pressure_term.par_chunks_mut(CHUNK))
         .enumerate()
-        .with_min_len(MIN_CHUNK)
-        .for_each(|(i, ((rho, pres), pr))| {
-            let xi = x[i];
-            let cell = nb.fluid.cell_of(i);
-            let mut fluid_sum = 0.0;
-            for_each_in(nb.fluid, nb.fluid_fluid.of(cell), |j| {
-                let r2 = (xi - x[j]).norm_squared();
-                if r2 < p.h2 {
-                    fluid_sum += p.kernel.w(r2.sqrt());
-                }
-            });
-            let mut boundary_sum = 0.0;
-            for layer in &nb.boundary {
-                if layer.x.is_empty() {
-                    continue;
-                }
-                for_each_in(layer.grid, layer.cells.of(cell), |b| {
-                    let r2 = (xi - layer.x[b]).norm_squared();
-                    if r2 < p.h2 {
-                        boundary_sum += layer.volume[b] * p.kernel.w(r2.sqrt());
+        .for_each(|(chunk, ((rho, pres), pr))| {
+            DENSITY_SCRATCH.with_borrow_mut(|(pk, packed)| {
+                *packed = None;
+                for (k, ((rho, pres), pr)) in rho.iter_mut().zip(pres).zip(pr).enumerate() {
+                    let i = chunk * CHUNK + k;
+                    let cell = nb.fluid.cell_of(i);
+                    if *packed != Some(cell) {
+                        pack_density(p, nb, x, cell, pk);
+                        *packed = Some(cell);
                     }
-                });
-            }
-            let d = p.mass * fluid_sum + p.rest_density * boundary_sum;
-            let pi = tait_pressure(d, p.rest_density, p.stiffness);
-            *rho = d;
-            *pres = pi;
-            *pr = pi / (d * d);
+                    let d = weighted_kernel_sum(&p.kernel, &x[i], pk);
+                    let pi = tait_pressure(d, p.rest_density, p.stiffness);
+                    *rho = d;
+                    *pres = pi;
+                    *pr = pi / (d * d);
+                }
+            })
         });
 }
 
@@ -149,13 +221,166 @@ pub(crate) fn boundary_pair_acceleration(
     Some(grad * -s)
 }
 
+/// Packs the force candidates of `cell`, skipping those out of reach of the whole cell
+/// ([`CellReach`]: measured 3–5% faster here, where each candidate costs the most; in the
+/// cheaper density pass the test costs what it saves).
+#[allow(clippy::too_many_arguments)]
+fn pack_forces(
+    p: &Params,
+    nb: &Neighbourhood,
+    x: &[Vector3<f32>],
+    v: &[Vector3<f32>],
+    density: &[f32],
+    pressure_term: &[f32],
+    cell: usize,
+    pk: &mut ForceScratch,
+) {
+    let fluid_cells = nb.fluid_fluid.of(cell);
+    pk.fluid.start(count_in(nb.fluid, fluid_cells));
+    let reach = CellReach::new(nb.fluid.coord(cell), p.h);
+    let mut k = 0;
+    for_each_in(nb.fluid, fluid_cells, |j| {
+        let xj = x[j];
+        if reach.holds(&xj) {
+            let vj = v[j];
+            let values = [
+                xj.x,
+                xj.y,
+                xj.z,
+                vj.x,
+                vj.y,
+                vj.z,
+                pressure_term[j],
+                density[j],
+            ];
+            pk.fluid.set(k, values);
+            k += 1;
+        }
+    });
+    pk.fluid.finish(k);
+    let n: usize = nb
+        .boundary
+        .iter()
+        .map(|layer| count_in(layer.grid, layer.cells.of(cell)))
+        .sum();
+    pk.boundary.start(n);
+    let mut k = 0;
+    for layer in &nb.boundary {
+        let at_rest = layer.v.is_empty();
+        for_each_in(layer.grid, layer.cells.of(cell), |b| {
+            let xb = layer.x[b];
+            if reach.holds(&xb) {
+                let vb = if at_rest {
+                    Vector3::zeros()
+                } else {
+                    layer.v[b]
+                };
+                let psi = p.rest_density * layer.volume[b];
+                pk.boundary
+                    .set(k, [xb.x, xb.y, xb.z, vb.x, vb.y, vb.z, psi]);
+                k += 1;
+            }
+        });
+    }
+    pk.boundary.finish(k);
+    pk.cell = Some(cell);
+}
+
+/// The fluid part of particle `i`'s acceleration over packed candidates (see
+/// [`accelerations`]); the same operations, in the same order, as the scalar pair term.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn fluid_acceleration(
+    p: &Params,
+    visc: f32,
+    eps: f32,
+    xi: &Vector3<f32>,
+    vi: &Vector3<f32>,
+    rho_i: f32,
+    pr_i: f32,
+    pk: &Packed<8>,
+) -> Vector3<f32> {
+    let (px, py, pz) = (Lane::splat(xi.x), Lane::splat(xi.y), Lane::splat(xi.z));
+    let (vx_i, vy_i, vz_i) = (Lane::splat(vi.x), Lane::splat(vi.y), Lane::splat(vi.z));
+    let (rho_i, pr_i) = (Lane::splat(rho_i), Lane::splat(pr_i));
+    let (visc, eps, mass) = (Lane::splat(visc), Lane::splat(eps), Lane::splat(p.mass));
+    let (mut ax, mut ay, mut az) = (Lane::ZERO, Lane::ZERO, Lane::ZERO);
+    let cols = pk
+        .col(0)
+        .iter()
+        .zip(pk.col(1))
+        .zip(pk.col(2))
+        .zip(pk.col(3))
+        .zip(pk.col(4))
+        .zip(pk.col(5))
+        .zip(pk.col(6))
+        .zip(pk.col(7));
+    for (((((((&bx, &by), &bz), &bvx), &bvy), &bvz), &bpr), &brho) in cols {
+        let (dx, dy, dz) = (px - bx, py - by, pz - bz);
+        let r2 = dx * dx + dy * dy + dz * dz;
+        let g = p.kernel.grad_over_r_lanes(r2);
+        let vx = (vx_i - bvx) * dx + (vy_i - bvy) * dy + (vz_i - bvz) * dz;
+        let pi = -(visc / (rho_i + brho)) * vx / (r2 + eps);
+        let s = pr_i + bpr + vx.simd_lt(Lane::ZERO).bitselect(pi, Lane::ZERO);
+        let f = mass * s;
+        ax -= dx * g * f;
+        ay -= dy * g * f;
+        az -= dz * g * f;
+    }
+    Vector3::new(lanes::sum(ax), lanes::sum(ay), lanes::sum(az))
+}
+
+/// The boundary part of particle `i`'s acceleration over packed candidates: the lane form of
+/// [`boundary_pair_acceleration`], operation for operation.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn boundary_acceleration(
+    p: &Params,
+    eps: f32,
+    xi: &Vector3<f32>,
+    vi: &Vector3<f32>,
+    rho_i: f32,
+    pr_i: f32,
+    pk: &Packed<7>,
+) -> Vector3<f32> {
+    let nu = Lane::splat(p.alpha_boundary * p.h * p.speed_of_sound / (2.0 * rho_i));
+    let (px, py, pz) = (Lane::splat(xi.x), Lane::splat(xi.y), Lane::splat(xi.z));
+    let (vx_i, vy_i, vz_i) = (Lane::splat(vi.x), Lane::splat(vi.y), Lane::splat(vi.z));
+    let (pr_i, eps) = (Lane::splat(pr_i), Lane::splat(eps));
+    let (mut ax, mut ay, mut az) = (Lane::ZERO, Lane::ZERO, Lane::ZERO);
+    let cols = pk
+        .col(0)
+        .iter()
+        .zip(pk.col(1))
+        .zip(pk.col(2))
+        .zip(pk.col(3))
+        .zip(pk.col(4))
+        .zip(pk.col(5))
+        .zip(pk.col(6));
+    for ((((((&bx, &by), &bz), &bvx), &bvy), &bvz), &psi) in cols {
+        let (dx, dy, dz) = (px - bx, py - by, pz - bz);
+        let r2 = dx * dx + dy * dy + dz * dz;
+        let g = p.kernel.grad_over_r_lanes(r2);
+        let vx = (vx_i - bvx) * dx + (vy_i - bvy) * dy + (vz_i - bvz) * dz;
+        let visc = psi * (-nu * vx / (r2 + eps));
+        let s = psi * pr_i + vx.simd_lt(Lane::ZERO).bitselect(visc, Lane::ZERO);
+        ax += dx * g * -s;
+        ay += dy * g * -s;
+        az += dz * g * -s;
+    }
+    Vector3::new(lanes::sum(ax), lanes::sum(ay), lanes::sum(az))
+}
+
 /// Accelerations: gravity, the symmetric pressure force
 /// `−Σ_j m (p_i/ρ_i² + p_j/ρ_j²) ∇W_ij` (the paper's eq. 6 in the form of Becker & Teschner
 /// 2007, eq. 6), Monaghan's artificial viscosity `−Σ_j m Π_ij ∇W_ij` with
 /// `Π_ij = −ν (v_ij·x_ij)/(|x_ij|² + 0.01h²)` for approaching pairs and
 /// `ν = 2αhc/(ρ_i + ρ_j)` (Becker & Teschner 2007, eqs. 10–11; `h` is our support radius),
 /// and the boundary terms. Each pair term is written so that the `j → i` term is the exact
-/// negation of the `i → j` term, so momentum is conserved to round-off.
+/// negation of the `i → j` term, so momentum is conserved to round-off. (A particle's own
+/// term, and that of any pair at distance 0, vanishes: `∇W(0) = 0`.)
+///
+/// Returns the largest acceleration and the largest velocity norm met, for the time step.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn accelerations(
     p: &Params,
@@ -165,60 +390,36 @@ pub(crate) fn accelerations(
     density: &[f32],
     pressure_term: &[f32],
     acceleration: &mut [Vector3<f32>],
-) {
+) -> (f32, f32) {
     let visc = 2.0 * p.alpha * p.h * p.speed_of_sound;
     let eps = 0.01 * p.h2;
-    acceleration
-        .par_iter_mut()
+    let (a2, v2) = acceleration
+        .par_chunks_mut(CHUNK)
         .enumerate()
-        .with_min_len(MIN_CHUNK)
-        .for_each(|(i, acc)| {
-            let (xi, vi, rho_i, pr_i) = (x[i], v[i], density[i], pressure_term[i]);
-            let cell = nb.fluid.cell_of(i);
-            let mut a = Vector3::zeros();
-            for_each_in(nb.fluid, nb.fluid_fluid.of(cell), |j| {
-                let xij = xi - x[j];
-                let r2 = xij.norm_squared();
-                if r2 >= p.h2 || j == i {
-                    return;
-                }
-                let grad = xij * p.kernel.grad_over_r(r2.sqrt());
-                let mut s = pr_i + pressure_term[j];
-                if visc > 0.0 {
-                    let vx = (vi - v[j]).dot(&xij);
-                    if vx < 0.0 {
-                        s += -(visc / (rho_i + density[j])) * vx / (r2 + eps);
+        .map(|(chunk, acc)| {
+            FORCE_SCRATCH.with_borrow_mut(|pk| {
+                pk.cell = None;
+                let (mut a2_max, mut v2_max) = (0.0_f32, 0.0_f32);
+                for (k, acc) in acc.iter_mut().enumerate() {
+                    let i = chunk * CHUNK + k;
+                    let cell = nb.fluid.cell_of(i);
+                    if pk.cell != Some(cell) {
+                        pack_forces(p, nb, x, v, density, pressure_term, cell, pk);
                     }
-                }
-                a -= grad * (p.mass * s);
-            });
-            for layer in &nb.boundary {
-                if layer.x.is_empty() {
-                    continue;
-                }
-                let at_rest = layer.v.is_empty();
-                for_each_in(layer.grid, layer.cells.of(cell), |b| {
-                    let vb = if at_rest {
-                        Vector3::zeros()
-                    } else {
-                        layer.v[b]
-                    };
-                    if let Some(ab) = boundary_pair_acceleration(
-                        p,
-                        &xi,
-                        &vi,
-                        rho_i,
-                        pr_i,
-                        &layer.x[b],
-                        &vb,
-                        layer.volume[b],
-                    ) {
-                        a += ab;
+                    let (xi, vi, rho_i, pr_i) = (x[i], v[i], density[i], pressure_term[i]);
+                    let mut a = fluid_acceleration(p, visc, eps, &xi, &vi, rho_i, pr_i, &pk.fluid);
+                    if !pk.boundary.is_empty() {
+                        a += boundary_acceleration(p, eps, &xi, &vi, rho_i, pr_i, &pk.boundary);
                     }
-                });
-            }
-            *acc = a + p.gravity;
-        });
+                    *acc = a + p.gravity;
+                    a2_max = a2_max.max(acc.norm_squared());
+                    v2_max = v2_max.max(vi.norm_squared());
+                }
+                (a2_max, v2_max)
+            })
+        })
+        .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
+    (a2.sqrt(), v2.sqrt())
 }
 
 /// The force on each boundary particle of the moving layer: the negated sum, over its fluid

@@ -550,19 +550,12 @@ impl World {
         self.refresh_boundary();
         times.neighbours = t0.elapsed();
         let t0 = Instant::now();
-        let layers = self.boundary.layers();
-        let layer = |k: usize| BoundaryLayer {
-            grid: layers[k].grid(),
-            cells: &self.fluid_boundary[k],
-            x: layers[k].positions(),
-            v: layers[k].velocities(),
-            volume: layers[k].volumes(),
-        };
-        let nb = Neighbourhood {
-            fluid: &self.grid,
-            fluid_fluid: &self.fluid_fluid,
-            boundary: [layer(Boundary::STATIC), layer(Boundary::MOVING)],
-        };
+        let nb = neighbourhood(
+            &self.grid,
+            &self.fluid_fluid,
+            &self.fluid_boundary,
+            &self.boundary,
+        );
         wcsph::density_pressure(
             &self.params,
             &nb,
@@ -595,7 +588,7 @@ impl World {
         let t1 = Instant::now();
         times.density = t1 - t0;
 
-        wcsph::accelerations(
+        let (a_max, v_fluid_max) = wcsph::accelerations(
             &self.params,
             &nb,
             &self.positions,
@@ -627,8 +620,7 @@ impl World {
 
         // A moving body's particles must not cross more of the fluid in a step than a fluid
         // particle may: their speed enters the CFL condition too.
-        let v_max = max_norm(&self.velocities).max(self.boundary.max_movable_speed());
-        let a_max = max_norm(&self.accelerations);
+        let v_max = v_fluid_max.max(self.boundary.max_movable_speed());
         let dt = cfl_time_step(
             self.config.cfl,
             self.diameter,
@@ -642,31 +634,50 @@ impl World {
             Some(interval) => cut_to_frame(self.time, dt, (self.frames + 1) as f64 * interval),
             None => (dt, false),
         };
-        self.velocities
-            .par_iter_mut()
-            .zip(self.positions.par_iter_mut())
-            .zip(self.accelerations.par_iter())
-            .with_min_len(MIN_CHUNK)
-            .for_each(|((v, x), a)| {
-                *v += a * dt;
-                *x += *v * dt;
-            });
-        if let Some(i) = first_non_finite_vec(&self.velocities) {
-            return Err(self.non_finite(i, "velocity"));
-        }
-        if let Some(i) = first_non_finite_vec(&self.positions) {
-            return Err(self.non_finite(i, "position"));
-        }
+        // Symplectic Euler and the checks of its result in one pass: the first particle
+        // (lowest index) with a non-finite velocity, with a non-finite position, and outside
+        // the domain and its wall layer.
         let margin = self.escape_margin;
         let (lo, hi) = (
             self.domain_min.add_scalar(-margin),
             self.domain_max.add_scalar(margin),
         );
-        if let Some(i) = self
-            .positions
-            .par_iter()
-            .position_first(|x| (0..3).any(|a| x[a] < lo[a] || x[a] > hi[a]))
-        {
+        let finite = |x: &Vector3<f32>| x.iter().all(|c| c.is_finite());
+        let first = |a: Option<usize>, b: Option<usize>| match (a, b) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
+        let (bad_v, bad_x, outside) = self
+            .velocities
+            .par_iter_mut()
+            .zip(self.positions.par_iter_mut())
+            .zip(self.accelerations.par_iter())
+            .enumerate()
+            .with_min_len(MIN_CHUNK)
+            .fold(
+                || (None, None, None),
+                |(bv, bx, out), (i, ((v, x), a))| {
+                    *v += a * dt;
+                    *x += *v * dt;
+                    let leaves = (0..3).any(|a| x[a] < lo[a] || x[a] > hi[a]);
+                    (
+                        first(bv, (!finite(v)).then_some(i)),
+                        first(bx, (!finite(x)).then_some(i)),
+                        first(out, leaves.then_some(i)),
+                    )
+                },
+            )
+            .reduce(
+                || (None, None, None),
+                |a, b| (first(a.0, b.0), first(a.1, b.1), first(a.2, b.2)),
+            );
+        if let Some(i) = bad_v {
+            return Err(self.non_finite(i, "velocity"));
+        }
+        if let Some(i) = bad_x {
+            return Err(self.non_finite(i, "position"));
+        }
+        if let Some(i) = outside {
             let x = self.positions[i];
             return Err(StepError::LeftDomain {
                 step: self.steps,
@@ -711,13 +722,25 @@ impl World {
     fn sort_and_rebuild(&mut self, resort: bool) {
         self.grid.build(&self.positions);
         if resort {
-            // Permuted in place along the permutation's cycles: one flag per particle
-            // instead of a second copy of each array.
+            // Every per-particle array, so that the last step's densities, pressures and
+            // accelerations still belong to the particles they are read with; in place along
+            // the permutation's cycles, one flag per particle instead of a copy of each.
             let order = self.grid.order();
-            for array in [&mut self.positions, &mut self.velocities] {
+            for array in [
+                &mut self.positions,
+                &mut self.velocities,
+                &mut self.accelerations,
+            ] {
                 permute_in_place(array, order, &mut self.visited);
             }
-            self.grid.build(&self.positions);
+            for array in [
+                &mut self.densities,
+                &mut self.pressures,
+                &mut self.pressure_terms,
+            ] {
+                permute_in_place(array, order, &mut self.visited);
+            }
+            self.grid.renumber_sorted();
         }
         self.boundary.update_grid();
         self.rebuild_adjacency();
@@ -738,6 +761,28 @@ impl World {
                 .grid()
                 .neighbor_cells(&self.grid, &mut self.boundary_fluid);
         }
+    }
+}
+
+/// The grids and adjacencies a step's passes read.
+fn neighbourhood<'a>(
+    grid: &'a Grid,
+    fluid_fluid: &'a NeighborCells,
+    fluid_boundary: &'a [NeighborCells; 2],
+    boundary: &'a Boundary,
+) -> Neighbourhood<'a> {
+    let layers = boundary.layers();
+    let layer = |k: usize| BoundaryLayer {
+        grid: layers[k].grid(),
+        cells: &fluid_boundary[k],
+        x: layers[k].positions(),
+        v: layers[k].velocities(),
+        volume: layers[k].volumes(),
+    };
+    Neighbourhood {
+        fluid: grid,
+        fluid_fluid,
+        boundary: [layer(Boundary::STATIC), layer(Boundary::MOVING)],
     }
 }
 
@@ -773,19 +818,150 @@ fn max_by_value(a: (f32, usize), b: (f32, usize)) -> (f32, usize) {
     }
 }
 
-fn max_norm(v: &[Vector3<f32>]) -> f32 {
-    v.par_iter()
-        .with_min_len(MIN_CHUNK)
-        .map(|x| x.norm_squared())
-        .reduce(|| 0.0, f32::max)
-        .sqrt()
-}
-
 fn first_non_finite(v: &[f32]) -> Option<usize> {
     v.par_iter().position_first(|x| !x.is_finite())
 }
 
-fn first_non_finite_vec(v: &[Vector3<f32>]) -> Option<usize> {
-    v.par_iter()
-        .position_first(|x| !x.iter().all(|c| c.is_finite()))
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Aabb;
+
+    /// A block of fluid jittered by up to ±0.15h, so that pair distances take every value,
+    /// against the walls, with a moving body in it.
+    fn disordered_world() -> World {
+        let mut config = Config::new(0.02, Aabb::new([0.0; 3], [0.5, 0.4, 0.3]));
+        config.speed_of_sound = Some(20.0);
+        // Jitter packs some pairs closely: this world tests the passes, not the physics.
+        config.max_density_error = 2.0;
+        let mut positions = sample_block([0.0; 3], [0.3, 0.3, 0.3], 0.02);
+        let mut s = 12345_u32;
+        let mut jitter = || {
+            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (s >> 8) as f32 / (1 << 24) as f32 * 0.03 - 0.015
+        };
+        for x in &mut positions {
+            *x += Vector3::new(jitter(), jitter(), jitter());
+            *x = x.sup(&Vector3::repeat(0.001));
+        }
+        let velocities = positions
+            .iter()
+            .map(|x| Vector3::new(x.y - 0.15, 0.3 * x.z, -x.x))
+            .collect();
+        let mut world = World::with_fluid(config, positions, velocities).unwrap();
+        let body = sample_box_surface([0.32, 0.05, 0.05], [0.42, 0.2, 0.2], 0.04);
+        let id = world.add_boundary_body(&body, true).unwrap();
+        for v in world.body_motion_mut(id).1 {
+            *v = Vector3::new(-0.5, 0.2, 0.0);
+        }
+        world.refresh_boundary();
+        world
+    }
+
+    /// The packed, lane-wise density and force passes against a brute-force sum over every
+    /// pair, written from the formulas: equal to `f32` round-off.
+    #[test]
+    fn packed_passes_match_brute_force() {
+        let w = disordered_world();
+        let n = w.positions.len();
+        let nb = neighbourhood(&w.grid, &w.fluid_fluid, &w.fluid_boundary, &w.boundary);
+        let (mut rho, mut pres, mut pr) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        wcsph::density_pressure(&w.params, &nb, &w.positions, &mut rho, &mut pres, &mut pr);
+        let mut acc = vec![Vector3::zeros(); n];
+        wcsph::accelerations(
+            &w.params,
+            &nb,
+            &w.positions,
+            &w.velocities,
+            &rho,
+            &pr,
+            &mut acc,
+        );
+
+        let p = &w.params;
+        let k = &p.kernel;
+        let layers = w.boundary.layers();
+        let boundary: Vec<(Vector3<f32>, Vector3<f32>, f32)> = (0..2)
+            .flat_map(|l| {
+                let layer = &layers[l];
+                (0..layer.len()).map(move |b| {
+                    let v = layer.velocities().get(b).copied().unwrap_or_default();
+                    (layer.positions()[b], v, layer.volumes()[b])
+                })
+            })
+            .collect();
+        let (x, v) = (&w.positions, &w.velocities);
+        let mut checked_boundary = 0;
+        for i in 0..n {
+            let mut d = 0.0_f64;
+            for j in 0..n {
+                d += (p.mass * k.w((x[i] - x[j]).norm())) as f64;
+            }
+            let mut near_boundary = false;
+            for (xb, _, vol) in &boundary {
+                let w_ib = k.w((x[i] - xb).norm());
+                near_boundary |= w_ib > 0.0;
+                d += (p.rest_density * vol * w_ib) as f64;
+            }
+            checked_boundary += near_boundary as usize;
+            assert!(
+                (rho[i] as f64 - d).abs() < 2e-5 * d,
+                "ρ[{i}] {} vs {d}",
+                rho[i]
+            );
+
+            let visc = 2.0 * p.alpha * p.h * p.speed_of_sound;
+            let mut a = p.gravity.cast::<f64>();
+            for j in (0..n).filter(|&j| j != i) {
+                let xij = x[i] - x[j];
+                let r = xij.norm();
+                let mut s = pr[i] + pr[j];
+                let vx = (v[i] - v[j]).dot(&xij);
+                if vx < 0.0 {
+                    s += -(visc / (rho[i] + rho[j])) * vx / (r * r + 0.01 * p.h2);
+                }
+                a -= (k.grad(&xij, r) * (p.mass * s)).cast::<f64>();
+            }
+            for (xb, vb, vol) in &boundary {
+                if let Some(ab) =
+                    wcsph::boundary_pair_acceleration(p, &x[i], &v[i], rho[i], pr[i], xb, vb, *vol)
+                {
+                    a += ab.cast::<f64>();
+                }
+            }
+            let err = (acc[i].cast::<f64>() - a).norm();
+            assert!(
+                err < 1e-4 * a.norm().max(1.0),
+                "a[{i}] {:?} vs {a:?}",
+                acc[i]
+            );
+        }
+        // The case covers the walls and the moving body, not only the fluid.
+        assert!(
+            checked_boundary > n / 4,
+            "{checked_boundary} of {n} near a boundary"
+        );
+    }
+
+    /// After a step that re-sorts, every per-particle array still belongs to the same
+    /// particle: the density read back is the one of the position read back.
+    #[test]
+    fn arrays_stay_aligned_through_the_sort() {
+        let mut w = disordered_world();
+        w.step().unwrap();
+        let before: Vec<(Vector3<f32>, f32)> = w
+            .positions
+            .iter()
+            .zip(&w.densities)
+            .map(|(x, d)| (*x, *d))
+            .collect();
+        let order = w.grid.order().to_vec();
+        let mut sorted = before.clone();
+        permute_in_place(&mut sorted, &order, &mut Vec::new());
+        // Re-sorting by the current grid must move positions and densities together.
+        w.sort_and_rebuild(true);
+        for (k, (x, d)) in sorted.iter().enumerate() {
+            assert_eq!((w.positions[k], w.densities[k]), (*x, *d));
+        }
+    }
 }
