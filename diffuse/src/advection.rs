@@ -6,7 +6,10 @@ use crate::config::{DiffuseConfig, KindParams};
 use crate::fluid::{FluidState, Obstacles};
 use crate::particles::{DiffuseParticles, Fate, Kind};
 use rayon::prelude::*;
+use sph_core::grid::{CellCoord, cell_coord};
+use sph_core::lanes::{self, CellReach, Lane, Packed};
 use sph_core::nalgebra::Vector3;
+use std::cell::RefCell;
 
 /// The kind of a diffuse particle with `n` fluid neighbours: spray below `thresholds[0]`,
 /// bubble above `thresholds[1]`, foam in between (scheme.md §3).
@@ -50,6 +53,96 @@ fn hits_obstacle(obstacles: &Obstacles, a: &Vector3<f32>, b: &Vector3<f32>, r: f
     })
 }
 
+/// Diffuse particles per rayon task: they are sorted by cell, so a task packs each cell's
+/// fluid neighbourhood once for all its particles.
+const CHUNK: usize = 512;
+
+thread_local! {
+    /// Fluid candidates (position, velocity) around one cell, and that cell.
+    static SCRATCH: RefCell<(Packed<6>, Option<CellCoord>)> = RefCell::default();
+}
+
+/// Packs the fluid particles that may lie within `h` of the cell `coord`: from the fluid
+/// grid's own adjacency when the cell holds fluid, else from its 27 cells looked up.
+fn pack_fluid_around(fluid: &FluidState, coord: CellCoord, pk: &mut Packed<6>) {
+    let h = fluid.kernel.support_radius();
+    let grid = fluid.grid;
+    let mut found = [0_u32; 27];
+    let cells: &[u32] = match grid.find(&coord) {
+        Some(cell) => fluid.cells.of(cell),
+        None => {
+            let mut k = 0;
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let c = [
+                            coord[0].checked_add(dx),
+                            coord[1].checked_add(dy),
+                            coord[2].checked_add(dz),
+                        ];
+                        if let [Some(cx), Some(cy), Some(cz)] = c
+                            && let Some(cell) = grid.find(&[cx, cy, cz])
+                        {
+                            found[k] = cell as u32;
+                            k += 1;
+                        }
+                    }
+                }
+            }
+            &found[..k]
+        }
+    };
+    let n = cells
+        .iter()
+        .map(|&c| grid.cell_range(c as usize).len())
+        .sum();
+    pk.start(n);
+    let reach = CellReach::new(coord, h);
+    let order = grid.order();
+    let mut k = 0;
+    for &c in cells {
+        for &j in &order[grid.cell_range(c as usize)] {
+            let xj = fluid.positions[j as usize];
+            if reach.holds(&xj) {
+                let vj = fluid.velocities[j as usize];
+                pk.set(k, [xj.x, xj.y, xj.z, vj.x, vj.y, vj.z]);
+                k += 1;
+            }
+        }
+    }
+    pk.finish(k);
+}
+
+/// The number of fluid particles within `h` of `x`, `Σ W` and `Σ W v_f` over them, from the
+/// packed candidates.
+#[inline]
+fn fluid_sums(fluid: &FluidState, x: &Vector3<f32>, pk: &Packed<6>) -> (u32, f32, Vector3<f32>) {
+    let (px, py, pz) = (Lane::splat(x.x), Lane::splat(x.y), Lane::splat(x.z));
+    let h2 = Lane::splat(fluid.kernel.support_radius_squared());
+    let (mut n, mut sw) = (Lane::ZERO, Lane::ZERO);
+    let (mut svx, mut svy, mut svz) = (Lane::ZERO, Lane::ZERO, Lane::ZERO);
+    let cols = pk
+        .col(0)
+        .iter()
+        .zip(pk.col(1))
+        .zip(pk.col(2))
+        .zip(pk.col(3))
+        .zip(pk.col(4))
+        .zip(pk.col(5));
+    for (((((&bx, &by), &bz), &bvx), &bvy), &bvz) in cols {
+        let (dx, dy, dz) = (px - bx, py - by, pz - bz);
+        let r2 = dx * dx + dy * dy + dz * dz;
+        let w = fluid.kernel.w_lanes(r2);
+        n += r2.simd_lt(h2).bitselect(Lane::ONE, Lane::ZERO);
+        sw += w;
+        svx += w * bvx;
+        svy += w * bvy;
+        svz += w * bvz;
+    }
+    let v = Vector3::new(lanes::sum(svx), lanes::sum(svy), lanes::sum(svz));
+    (lanes::sum(n) as u32, lanes::sum(sw), v)
+}
+
 /// Advances every diffuse particle by `dt`: counts its fluid neighbours within `h` and
 /// classifies it, averages the fluid velocity `ṽ_f = Σ v_f W / Σ W` (eq. 23; 0 without
 /// neighbours), updates its velocity (eq. 24) with its kind's constants — spray's for all
@@ -57,6 +150,10 @@ fn hits_obstacle(obstacles: &Obstacles, a: &Vector3<f32>, b: &Vector3<f32>, r: f
 /// (eq. 29). Marks each particle's fate: expired (`t_remain < 0`), left the domain, or hit a
 /// body (its path came within `2r` of a boundary particle: it is deleted rather than left
 /// inside a solid).
+///
+/// The particles are expected sorted by cell (the system sorts them each step): the fluid
+/// candidates around a cell are packed once ([`sph_core::lanes`]) for all the particles in
+/// it. The result does not depend on the order, only the speed does.
 pub fn advect(
     particles: &mut DiffuseParticles,
     fluid: &FluidState,
@@ -69,56 +166,59 @@ pub fn advect(
     );
     let g = fluid.gravity;
     let r = fluid.particle_radius;
+    let inv_h = 1.0 / fluid.kernel.support_radius();
     let (x, v, life, kind, fate) = particles.columns_mut();
-    x.par_iter_mut()
-        .zip(v.par_iter_mut())
-        .zip(life.par_iter_mut())
-        .zip(kind.par_iter_mut())
-        .zip(fate.par_iter_mut())
-        .with_min_len(256)
+    x.par_chunks_mut(CHUNK)
+        .zip(v.par_chunks_mut(CHUNK))
+        .zip(life.par_chunks_mut(CHUNK))
+        .zip(kind.par_chunks_mut(CHUNK))
+        .zip(fate.par_chunks_mut(CHUNK))
         .for_each(|((((x, v), life), kind), fate)| {
-            let mut n = 0u32;
-            let mut sum_w = 0.0_f32;
-            let mut sum_wv = Vector3::zeros();
-            fluid.for_each_neighbor_of_point(x, |j, xj| {
-                let w = fluid.kernel.w((*x - xj).norm());
-                n += 1;
-                sum_w += w;
-                sum_wv += fluid.velocities[j] * w;
-            });
-            let k = if config.coupling {
-                classify(n, config.neighbours)
-            } else {
-                Kind::Spray
-            };
-            let params = match k {
-                Kind::Spray => &config.spray,
-                Kind::Foam => &config.foam,
-                Kind::Bubble => &config.bubble,
-            };
-            let fluid_velocity = if sum_w > 0.0 {
-                sum_wv / sum_w
-            } else {
-                Vector3::zeros()
-            };
-            let new_v = update_velocity(v, &fluid_velocity, &g, params, dt);
-            let new_x = *x + new_v * dt;
-            *life -= params.k_t * dt;
-            *kind = k;
-            *fate = if *life < 0.0 {
-                Fate::Expired
-            } else if (0..3).any(|a| new_x[a] < lo[a] || new_x[a] > hi[a]) {
-                Fate::LeftDomain
-            } else if fluid
-                .obstacles
-                .is_some_and(|o| hits_obstacle(&o, x, &new_x, r))
-            {
-                Fate::HitBoundary
-            } else {
-                Fate::Alive
-            };
-            *v = new_v;
-            *x = new_x;
+            SCRATCH.with_borrow_mut(|(pk, packed)| {
+                *packed = None;
+                let rows = x.iter_mut().zip(v).zip(life).zip(kind).zip(fate);
+                for ((((x, v), life), kind), fate) in rows {
+                    let coord = cell_coord(x, inv_h);
+                    if *packed != Some(coord) {
+                        pack_fluid_around(fluid, coord, pk);
+                        *packed = Some(coord);
+                    }
+                    let (n, sum_w, sum_wv) = fluid_sums(fluid, x, pk);
+                    let k = if config.coupling {
+                        classify(n, config.neighbours)
+                    } else {
+                        Kind::Spray
+                    };
+                    let params = match k {
+                        Kind::Spray => &config.spray,
+                        Kind::Foam => &config.foam,
+                        Kind::Bubble => &config.bubble,
+                    };
+                    let fluid_velocity = if sum_w > 0.0 {
+                        sum_wv / sum_w
+                    } else {
+                        Vector3::zeros()
+                    };
+                    let new_v = update_velocity(v, &fluid_velocity, &g, params, dt);
+                    let new_x = *x + new_v * dt;
+                    *life -= params.k_t * dt;
+                    *kind = k;
+                    *fate = if *life < 0.0 {
+                        Fate::Expired
+                    } else if (0..3).any(|a| new_x[a] < lo[a] || new_x[a] > hi[a]) {
+                        Fate::LeftDomain
+                    } else if fluid
+                        .obstacles
+                        .is_some_and(|o| hits_obstacle(&o, x, &new_x, r))
+                    {
+                        Fate::HitBoundary
+                    } else {
+                        Fate::Alive
+                    };
+                    *v = new_v;
+                    *x = new_x;
+                }
+            })
         });
 }
 
