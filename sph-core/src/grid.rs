@@ -35,9 +35,11 @@ pub type CellCoord = [i32; 3];
 pub struct Grid {
     cell_size: f32,
     inv_cell_size: f32,
-    /// `(sort key, particle index)` scratch, kept to avoid allocation in the step: 63-bit
-    /// Morton keys while the points span fewer than 2²¹ cells on every axis (16 bytes a
+    /// `(sort key, particle index)` scratch, kept to avoid allocation in the step: 30-bit
+    /// Morton keys while the points span fewer than 2¹⁰ cells on every axis (8 bytes a
     /// point), …
+    small_keys: Vec<(u32, u32)>,
+    /// … 63-bit ones below 2²¹ cells (16 bytes a point), …
     keys: Vec<(u64, u32)>,
     /// … 96-bit ones beyond (32 bytes a point).
     wide_keys: Vec<(u128, u32)>,
@@ -100,6 +102,16 @@ fn fill_sorted<K: Ord + Copy + Default + Send + Sync>(
         .enumerate()
         .for_each(|(i, (k, x))| *k = (key(x), i as u32));
     keys.par_sort_unstable();
+}
+
+/// The points of sorted `(key, index)` pairs in order, each with whether its key differs from
+/// the one before (it starts a new cell).
+fn cells_from_sorted<K: PartialEq + Copy>(
+    keys: &[(K, u32)],
+) -> impl Iterator<Item = (u32, bool)> + '_ {
+    keys.iter()
+        .enumerate()
+        .map(|(k, &(key, i))| (i, k == 0 || keys[k - 1].0 != key))
 }
 
 /// The cell that holds `x` for cells of edge `1/inv_cell_size`.
@@ -182,26 +194,45 @@ impl Grid {
         let n = positions.len();
         let inv = self.inv_cell_size;
         let (coords_min, coords_max) = cell_bounds(positions, inv);
-        let narrow =
-            (0..3).all(|a| n == 0 || (coords_max[a] as i64 - coords_min[a] as i64) < (1 << 21));
+        let spans_under = |bits: u32| {
+            (0..3).all(|a| n == 0 || (coords_max[a] as i64 - coords_min[a] as i64) < (1 << bits))
+        };
         let offsets = |x: &Vector3<f32>| {
             let c = cell_coord(x, inv);
             std::array::from_fn::<u32, 3, _>(|a| c[a].wrapping_sub(coords_min[a]) as u32)
         };
-        if narrow {
+        // The same Morton code in the narrowest integer that holds it: the order is the same
+        // whichever is used.
+        if spans_under(10) {
+            self.keys = Vec::new();
+            self.wide_keys = Vec::new();
+            fill_sorted(&mut self.small_keys, positions, |x| {
+                let o = offsets(x);
+                morton96(o[0], o[1], o[2]) as u32
+            });
+            let keys = std::mem::take(&mut self.small_keys);
+            self.group_cells(positions, cells_from_sorted(&keys));
+            self.small_keys = keys;
+        } else if spans_under(21) {
+            self.small_keys = Vec::new();
             self.wide_keys = Vec::new();
             fill_sorted(&mut self.keys, positions, |x| {
                 let o = offsets(x);
                 morton96(o[0], o[1], o[2]) as u64
             });
-            self.cells_from_sorted(positions, true);
+            let keys = std::mem::take(&mut self.keys);
+            self.group_cells(positions, cells_from_sorted(&keys));
+            self.keys = keys;
         } else {
+            self.small_keys = Vec::new();
             self.keys = Vec::new();
             fill_sorted(&mut self.wide_keys, positions, |x| {
                 let o = offsets(x);
                 morton96(o[0], o[1], o[2])
             });
-            self.cells_from_sorted(positions, false);
+            let keys = std::mem::take(&mut self.wide_keys);
+            self.group_cells(positions, cells_from_sorted(&keys));
+            self.wide_keys = keys;
         }
         self.cell_starts.push(n as u32);
 
@@ -266,14 +297,20 @@ impl Grid {
     }
 
     /// Frees the sort scratch kept for the next [`Grid::build`]: for a grid that is built once
-    /// (static boundaries) it is 16 bytes per point held for nothing.
+    /// (static boundaries) it is 8–32 bytes per point held for nothing.
     pub fn release_scratch(&mut self) {
+        self.small_keys = Vec::new();
         self.keys = Vec::new();
         self.wide_keys = Vec::new();
     }
 
-    /// Groups the sorted keys into cells: `order`, `cell_of`, `cell_coords`, `cell_starts`.
-    fn cells_from_sorted(&mut self, positions: &[Vector3<f32>], narrow: bool) {
+    /// Groups the sorted points into cells: `order`, `cell_of`, `cell_coords`,
+    /// `cell_starts`; `sorted` yields each point's index and whether it starts a new cell.
+    fn group_cells(
+        &mut self,
+        positions: &[Vector3<f32>],
+        sorted: impl Iterator<Item = (u32, bool)>,
+    ) {
         let n = positions.len();
         let inv = self.inv_cell_size;
         let mut order = std::mem::take(&mut self.order);
@@ -284,24 +321,13 @@ impl Grid {
         cell_of.resize(n, 0);
         cell_coords.clear();
         cell_starts.clear();
-        let mut group = |k: usize, new_cell: bool, i: u32| {
+        for (k, (i, new_cell)) in sorted.enumerate() {
             order.push(i);
             if new_cell {
                 cell_starts.push(k as u32);
                 cell_coords.push(cell_coord(&positions[i as usize], inv));
             }
             cell_of[i as usize] = (cell_coords.len() - 1) as u32;
-        };
-        if narrow {
-            let keys = &self.keys;
-            for (k, &(key, i)) in keys.iter().enumerate() {
-                group(k, k == 0 || keys[k - 1].0 != key, i);
-            }
-        } else {
-            let keys = &self.wide_keys;
-            for (k, &(key, i)) in keys.iter().enumerate() {
-                group(k, k == 0 || keys[k - 1].0 != key, i);
-            }
         }
         self.order = order;
         self.cell_of = cell_of;
@@ -609,6 +635,36 @@ mod tests {
             v.iter().cloned().fold(f32::MIN, f32::max) - v.iter().cloned().fold(f32::MAX, f32::min)
         };
         assert_eq!((span(0), span(1), span(2)), (1.0, 1.0, 1.0));
+    }
+
+    /// Whatever integer holds the keys (30-, 63- or 96-bit, chosen by the points' span), the
+    /// order is the one of the full Morton code.
+    #[test]
+    fn every_key_width_gives_the_morton_order() {
+        for span in [500.0_f32, 5.0e3, 5.0e6] {
+            let points: Vec<_> = (0..300)
+                .map(|k| {
+                    let f = k as f32;
+                    Vector3::new(
+                        (f * 0.37).sin() * span,
+                        (f * 0.11).cos() * 3.0,
+                        (f * 0.71).sin() * span,
+                    )
+                })
+                .collect();
+            let mut grid = Grid::new(1.0);
+            grid.build(&points);
+            let (lo, _) = cell_bounds(&points, 1.0);
+            let code = |j: u32| {
+                let c = cell_coord(&points[j as usize], 1.0);
+                let o: [u32; 3] = std::array::from_fn(|a| c[a].wrapping_sub(lo[a]) as u32);
+                (morton96(o[0], o[1], o[2]), j)
+            };
+            let mut expected: Vec<u32> = (0..points.len() as u32).collect();
+            expected.sort_by_key(|&j| code(j));
+            assert_eq!(grid.order(), &expected[..], "span {span}");
+            check(&points, 1.0);
+        }
     }
 
     #[test]
