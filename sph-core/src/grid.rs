@@ -201,38 +201,21 @@ impl Grid {
             let c = cell_coord(x, inv);
             std::array::from_fn::<u32, 3, _>(|a| c[a].wrapping_sub(coords_min[a]) as u32)
         };
+        let morton = |x: &Vector3<f32>| {
+            let o = offsets(x);
+            morton96(o[0], o[1], o[2])
+        };
         // The same Morton code in the narrowest integer that holds it: the order is the same
-        // whichever is used.
+        // whichever is used. Only the width in use keeps its scratch.
+        let small = std::mem::take(&mut self.small_keys);
+        let narrow = std::mem::take(&mut self.keys);
+        let wide = std::mem::take(&mut self.wide_keys);
         if spans_under(10) {
-            self.keys = Vec::new();
-            self.wide_keys = Vec::new();
-            fill_sorted(&mut self.small_keys, positions, |x| {
-                let o = offsets(x);
-                morton96(o[0], o[1], o[2]) as u32
-            });
-            let keys = std::mem::take(&mut self.small_keys);
-            self.group_cells(positions, cells_from_sorted(&keys));
-            self.small_keys = keys;
+            self.small_keys = self.sort_into_cells(small, positions, |x| morton(x) as u32);
         } else if spans_under(21) {
-            self.small_keys = Vec::new();
-            self.wide_keys = Vec::new();
-            fill_sorted(&mut self.keys, positions, |x| {
-                let o = offsets(x);
-                morton96(o[0], o[1], o[2]) as u64
-            });
-            let keys = std::mem::take(&mut self.keys);
-            self.group_cells(positions, cells_from_sorted(&keys));
-            self.keys = keys;
+            self.keys = self.sort_into_cells(narrow, positions, |x| morton(x) as u64);
         } else {
-            self.small_keys = Vec::new();
-            self.keys = Vec::new();
-            fill_sorted(&mut self.wide_keys, positions, |x| {
-                let o = offsets(x);
-                morton96(o[0], o[1], o[2])
-            });
-            let keys = std::mem::take(&mut self.wide_keys);
-            self.group_cells(positions, cells_from_sorted(&keys));
-            self.wide_keys = keys;
+            self.wide_keys = self.sort_into_cells(wide, positions, morton);
         }
         self.cell_starts.push(n as u32);
 
@@ -302,6 +285,19 @@ impl Grid {
         self.small_keys = Vec::new();
         self.keys = Vec::new();
         self.wide_keys = Vec::new();
+    }
+
+    /// Sorts the points by `key` in the scratch `keys` and groups them into cells; returns the
+    /// scratch for the next build.
+    fn sort_into_cells<K: Ord + Copy + Default + Send + Sync>(
+        &mut self,
+        mut keys: Vec<(K, u32)>,
+        positions: &[Vector3<f32>],
+        key: impl Fn(&Vector3<f32>) -> K + Sync,
+    ) -> Vec<(K, u32)> {
+        fill_sorted(&mut keys, positions, key);
+        self.group_cells(positions, cells_from_sorted(&keys));
+        keys
     }
 
     /// Groups the sorted points into cells: `order`, `cell_of`, `cell_coords`,
