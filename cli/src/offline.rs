@@ -15,7 +15,7 @@ use anyhow::{Context, Result, bail};
 use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::parry::shape::SharedShape;
 use sph_core::nalgebra::Vector3;
-use sph_core::{CubicSpline, Grid, NeighborCells};
+use sph_core::{CubicSpline, Grid};
 use sph_diffuse::{DiffuseConfig, DiffuseSystem, FluidState, ObstacleSet, Obstacles};
 use sph_io::{RecordOptions, Recorder, Recording, SceneMeta, Shape};
 use sph_rigid_couple::{Sampling, sample_shape};
@@ -121,7 +121,6 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
     let result = (|| -> Result<u64> {
         let mut out = Recorder::create(&tmp, &new_scene, RecordOptions::default())?;
         let mut grid = Grid::new(h);
-        let mut cells = NeighborCells::default();
         let mut obstacle_grid = Grid::new(h);
         let mut obstacles: Vec<Vector3<f32>> = Vec::new();
         let mut previous: Option<f64> = None;
@@ -141,7 +140,6 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
             let velocities: Vec<Vector3<f32>> =
                 velocities.iter().map(|v| Vector3::from(*v)).collect();
             grid.build(&positions);
-            grid.neighbor_cells(&grid, &mut cells);
             obstacles.clear();
             for b in &f.bodies {
                 if !body_points.contains_key(&b.name) {
@@ -162,7 +160,6 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
                 densities: fluid.densities.as_deref(),
                 rest_density: fluid_config.rest_density,
                 grid: &grid,
-                cells: &cells,
                 kernel: CubicSpline::new(h),
                 particle_radius: r,
                 particle_mass: fluid_config.rest_density * d * d * d,

@@ -62,36 +62,11 @@ thread_local! {
     static SCRATCH: RefCell<(Packed<6>, Option<CellCoord>)> = RefCell::default();
 }
 
-/// Packs the fluid particles that may lie within `h` of the cell `coord`: from the fluid
-/// grid's own adjacency when the cell holds fluid, else from its 27 cells looked up.
+/// Packs the fluid particles that may lie within `h` of the cell `coord`.
 fn pack_fluid_around(fluid: &FluidState, coord: CellCoord, pk: &mut Packed<6>) {
     let h = fluid.kernel.support_radius();
     let grid = fluid.grid;
-    let mut found = [0_u32; 27];
-    let cells: &[u32] = match grid.find(&coord) {
-        Some(cell) => fluid.cells.of(cell),
-        None => {
-            let mut k = 0;
-            for dz in -1..=1 {
-                for dy in -1..=1 {
-                    for dx in -1..=1 {
-                        let c = [
-                            coord[0].checked_add(dx),
-                            coord[1].checked_add(dy),
-                            coord[2].checked_add(dz),
-                        ];
-                        if let [Some(cx), Some(cy), Some(cz)] = c
-                            && let Some(cell) = grid.find(&[cx, cy, cz])
-                        {
-                            found[k] = cell as u32;
-                            k += 1;
-                        }
-                    }
-                }
-            }
-            &found[..k]
-        }
-    };
+    let cells = grid.cells_around(coord);
     let n = cells
         .iter()
         .map(|&c| grid.cell_range(c as usize).len())
@@ -100,7 +75,7 @@ fn pack_fluid_around(fluid: &FluidState, coord: CellCoord, pk: &mut Packed<6>) {
     let reach = CellReach::new(coord, h);
     let order = grid.order();
     let mut k = 0;
-    for &c in cells {
+    for &c in cells.iter() {
         for &j in &order[grid.cell_range(c as usize)] {
             let xj = fluid.positions[j as usize];
             if reach.holds(&xj) {

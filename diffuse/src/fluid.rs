@@ -2,7 +2,7 @@
 //! grid, from a live [`World`] or from a recorded frame.
 
 use sph_core::nalgebra::Vector3;
-use sph_core::{Aabb, CubicSpline, Grid, NeighborCells, World};
+use sph_core::{Aabb, CubicSpline, Grid, World};
 
 /// Boundary particles with the grid over them.
 #[derive(Clone, Copy)]
@@ -36,8 +36,6 @@ pub struct FluidState<'a> {
     pub rest_density: f32,
     /// Grid over `positions`, cell size `h`.
     pub grid: &'a Grid,
-    /// Neighbouring cells of each cell of `grid`.
-    pub cells: &'a NeighborCells,
     /// The fluid's kernel (support radius `h`).
     pub kernel: CubicSpline,
     /// Fluid particle radius `r`.
@@ -63,7 +61,6 @@ impl<'a> FluidState<'a> {
             densities: Some(world.densities()),
             rest_density: world.config().rest_density,
             grid: world.fluid_grid(),
-            cells: world.fluid_neighbor_cells(),
             kernel: *world.kernel(),
             particle_radius: world.config().particle_radius,
             particle_mass: world.particle_mass(),
@@ -91,8 +88,6 @@ impl<'a> FluidState<'a> {
     }
 
     /// Calls `f(j, x_j)` for every fluid particle within the support radius of the point `x`.
-    /// A point in a cell that holds fluid uses that cell's adjacency (one hash look-up);
-    /// elsewhere the 27 cells around it are looked up.
     #[inline]
     pub fn for_each_neighbor_of_point(
         &self,
@@ -100,21 +95,16 @@ impl<'a> FluidState<'a> {
         mut f: impl FnMut(usize, &Vector3<f32>),
     ) {
         let h = self.kernel.support_radius();
+        let h2 = h * h;
+        let order = self.grid.order();
         let coord = sph_core::grid::cell_coord(x, 1.0 / h);
-        match self.grid.find(&coord) {
-            Some(cell) => {
-                let h2 = h * h;
-                let order = self.grid.order();
-                for &c in self.cells.of(cell) {
-                    for &j in &order[self.grid.cell_range(c as usize)] {
-                        let xj = &self.positions[j as usize];
-                        if (x - xj).norm_squared() < h2 {
-                            f(j as usize, xj);
-                        }
-                    }
+        for &c in self.grid.cells_around(coord).iter() {
+            for &j in &order[self.grid.cell_range(c as usize)] {
+                let xj = &self.positions[j as usize];
+                if (x - xj).norm_squared() < h2 {
+                    f(j as usize, xj);
                 }
             }
-            None => self.grid.for_each_neighbor(x, h, self.positions, f),
         }
     }
 
@@ -125,7 +115,8 @@ impl<'a> FluidState<'a> {
         let h2 = self.kernel.support_radius_squared();
         let xi = self.positions[i];
         let order = self.grid.order();
-        for &c in self.cells.of(self.grid.cell_of(i)) {
+        let coord = self.grid.coord(self.grid.cell_of(i));
+        for &c in self.grid.cells_around(coord).iter() {
             for &j in &order[self.grid.cell_range(c as usize)] {
                 let j = j as usize;
                 let xij = xi - self.positions[j];

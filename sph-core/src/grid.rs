@@ -57,9 +57,10 @@ pub struct Grid {
     /// Where the points' bounding box holds few cells per point: the cell index of every
     /// cell of the box, x fastest (`EMPTY` for empty cells), so that a look-up is one load.
     dense: Vec<u32>,
-    /// Smallest cell coordinates and extent (in cells) of the box `dense` covers.
-    dense_min: CellCoord,
-    dense_extent: [u32; 3],
+    /// Smallest cell coordinates and extent (in cells) of the points' bounding box, which
+    /// `dense` covers when in use.
+    box_min: CellCoord,
+    box_extent: [u64; 3],
 }
 
 /// A bounding box of at most this many cells per point, plus a constant, gets a dense
@@ -225,10 +226,10 @@ impl Grid {
         let box_cells = extent[0]
             .saturating_mul(extent[1])
             .saturating_mul(extent[2]);
+        self.box_min = coords_min;
+        self.box_extent = extent;
         if n > 0 && box_cells <= DENSE_CELLS_PER_POINT * n as u64 + DENSE_CELLS_EXTRA {
             self.table.clear();
-            self.dense_min = coords_min;
-            self.dense_extent = extent.map(|e| e as u32);
             self.dense.clear();
             self.dense.resize(box_cells as usize, EMPTY);
             for (c, coord) in self.cell_coords.iter().enumerate() {
@@ -256,11 +257,11 @@ impl Grid {
     fn dense_slot(&self, coord: &CellCoord) -> Option<usize> {
         let mut slot = 0_usize;
         for a in (0..3).rev() {
-            let o = (coord[a] as i64 - self.dense_min[a] as i64) as u64;
-            if o >= self.dense_extent[a] as u64 {
+            let o = (coord[a] as i64 - self.box_min[a] as i64) as u64;
+            if o >= self.box_extent[a] {
                 return None;
             }
-            slot = slot * self.dense_extent[a] as usize + o as usize;
+            slot = slot * self.box_extent[a] as usize + o as usize;
         }
         Some(slot)
     }
@@ -418,53 +419,68 @@ impl Grid {
         }
     }
 
-    /// For every cell of `self`, the non-empty cells of `other` among its 27 neighbours (itself
-    /// included), in a fixed order. Both grids must have the same cell size. Computed once per
-    /// step, it spares each particle 27 hash look-ups per pass.
-    pub fn neighbor_cells(&self, other: &Grid, out: &mut NeighborCells) {
-        debug_assert_eq!(self.cell_size, other.cell_size);
-        if other.is_empty() {
-            // Every list would be empty: hold none (27 × 4 bytes a cell saved).
-            out.cells = Vec::new();
-            out.lens = Vec::new();
-            return;
+    /// The non-empty cells of this grid among the 3 × 3 × 3 block around the cell `coord`
+    /// (itself included), in a fixed order: x fastest, then y, then z. Computed where it is
+    /// needed, once per cell a pass packs, instead of stored per cell: 27 slots a cell for
+    /// each pair of grids would cost about 30 bytes per fluid particle. With the dense table
+    /// and the block inside its box, it is 27 loads at fixed offsets.
+    #[inline]
+    pub fn cells_around(&self, coord: CellCoord) -> CellBlock {
+        let mut out = CellBlock {
+            cells: [0; 27],
+            len: 0,
+        };
+        if self.is_empty() {
+            return out;
         }
-        let n = self.cell_count();
-        out.cells.resize(n, [EMPTY; 27]);
-        out.lens.resize(n, 0);
-        out.cells
-            .par_iter_mut()
-            .zip(out.lens.par_iter_mut())
-            .enumerate()
-            .for_each(|(c, (list, len))| {
-                let mut k = 0;
-                for nc in block_around(self.cell_coords[c]) {
-                    if let Some(o) = other.find(&nc) {
-                        list[k] = o as u32;
-                        k += 1;
+        // The block's lowest corner relative to the points' box.
+        let lo: [i64; 3] = std::array::from_fn(|a| coord[a] as i64 - 1 - self.box_min[a] as i64);
+        let extent = self.box_extent.map(|e| e as i64);
+        if (0..3).any(|a| lo[a] + 2 < 0 || lo[a] >= extent[a]) {
+            // No cell of the block holds a point.
+            return out;
+        }
+        let mut k = 0;
+        if !self.dense.is_empty() && (0..3).all(|a| lo[a] >= 0 && lo[a] + 2 < extent[a]) {
+            let (ex, exy) = (extent[0] as usize, (extent[0] * extent[1]) as usize);
+            let base = lo[0] as usize + lo[1] as usize * ex + lo[2] as usize * exy;
+            for dz in 0..3 {
+                for dy in 0..3 {
+                    let row = &self.dense[base + dy * ex + dz * exy..][..3];
+                    for &c in row {
+                        // Branch-free: the slot is overwritten unless the cell is non-empty.
+                        out.cells[k] = c;
+                        k += (c != EMPTY) as usize;
                     }
                 }
-                *len = k as u8;
-            });
+            }
+        } else {
+            for nc in block_around(coord) {
+                if let Some(c) = self.find(&nc) {
+                    out.cells[k] = c as u32;
+                    k += 1;
+                }
+            }
+        }
+        out.len = k as u8;
+        out
     }
 }
 
-/// For each cell of one grid, the indices of the neighbouring non-empty cells of another
-/// (possibly the same) grid. Filled by [`Grid::neighbor_cells`].
-#[derive(Clone, Debug, Default)]
-pub struct NeighborCells {
-    cells: Vec<[u32; 27]>,
-    lens: Vec<u8>,
+/// The non-empty cells of one grid around a cell, from [`Grid::cells_around`]; dereferences
+/// to their indices.
+#[derive(Clone, Copy, Debug)]
+pub struct CellBlock {
+    cells: [u32; 27],
+    len: u8,
 }
 
-impl NeighborCells {
-    /// The neighbouring cells of cell `c` (none when the other grid is empty).
+impl std::ops::Deref for CellBlock {
+    type Target = [u32];
+
     #[inline]
-    pub fn of(&self, c: usize) -> &[u32] {
-        match self.cells.get(c) {
-            Some(list) => &list[..self.lens[c] as usize],
-            None => &[],
-        }
+    fn deref(&self) -> &[u32] {
+        &self.cells[..self.len as usize]
     }
 }
 
@@ -488,14 +504,12 @@ mod tests {
         v
     }
 
-    /// The cell-adjacency path the solver uses, for particle `i` of the set itself.
-    fn adjacency_query(grid: &Grid, points: &[Vector3<f32>], i: usize, r: f32) -> Vec<usize> {
-        let mut adj = NeighborCells::default();
-        grid.neighbor_cells(grid, &mut adj);
+    /// The cell-block path the solver uses, around the cell of `x`.
+    fn block_query(grid: &Grid, points: &[Vector3<f32>], x: &Vector3<f32>, r: f32) -> Vec<usize> {
         let mut v = Vec::new();
-        for &c in adj.of(grid.cell_of(i)) {
+        for &c in grid.cells_around(cell_coord(x, grid.inv_cell_size)).iter() {
             for &j in &grid.order()[grid.cell_range(c as usize)] {
-                if (points[i] - points[j as usize]).norm_squared() < r * r {
+                if (x - points[j as usize]).norm_squared() < r * r {
                     v.push(j as usize);
                 }
             }
@@ -518,14 +532,31 @@ mod tests {
                 expected,
                 "point {i} at {x:?}"
             );
-            assert_eq!(adjacency_query(&grid, points, i, h), expected, "point {i}");
+            assert_eq!(block_query(&grid, points, x, h), expected, "point {i}");
+            assert_eq!(grid.cell_of(i), grid.find(&cell_coord(x, 1.0 / h)).unwrap());
         }
         // Queries from points that are not in the set.
         for x in points
             .iter()
             .map(|p| p + Vector3::new(0.3 * h, -0.7 * h, 0.1 * h))
         {
-            assert_eq!(grid_query(&grid, points, &x, h), brute_force(points, &x, h));
+            let expected = brute_force(points, &x, h);
+            assert_eq!(grid_query(&grid, points, &x, h), expected);
+            assert_eq!(block_query(&grid, points, &x, h), expected);
+        }
+        // The fixed-offset path over the dense table gives the cells in the same order as
+        // looking each one up (the order the sums are taken in).
+        for c in 0..grid.cell_count() {
+            let coord = grid.coord(c);
+            let looked_up: Vec<u32> = block_around(coord)
+                .filter_map(|nc| grid.find(&nc))
+                .map(|c| c as u32)
+                .collect();
+            assert_eq!(&*grid.cells_around(coord), &looked_up[..]);
+        }
+        // Cells far outside the points' box see nothing.
+        for c in [[i32::MIN; 3], [i32::MAX; 3], [i32::MAX, 0, i32::MIN]] {
+            assert!(grid.cells_around(c).is_empty());
         }
     }
 

@@ -23,7 +23,7 @@ mod world;
 pub use boundary::{BodyId, Boundary, Layer, rest_distance, sample_box_surface};
 pub use config::{Aabb, Config};
 pub use error::{ConfigError, StepError};
-pub use grid::{Grid, NeighborCells};
+pub use grid::{CellBlock, Grid};
 pub use kernel::CubicSpline;
 pub use nalgebra;
 pub use wide;

@@ -8,7 +8,7 @@
 //! cell by cell over packed candidates ([`crate::lanes`]).
 
 use crate::lanes::{self, CellReach, Lane, Packed};
-use crate::{CubicSpline, Grid, NeighborCells};
+use crate::{CubicSpline, Grid};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::cell::RefCell;
@@ -35,19 +35,15 @@ pub(crate) struct Params {
 /// One layer of boundary particles as a step reads it.
 pub(crate) struct BoundaryLayer<'a> {
     pub grid: &'a Grid,
-    /// Fluid cell → neighbouring cells of this layer.
-    pub cells: &'a NeighborCells,
     pub x: &'a [Vector3<f32>],
     /// Empty for a layer at rest.
     pub v: &'a [Vector3<f32>],
     pub volume: &'a [f32],
 }
 
-/// The grids and cell adjacencies of one step.
+/// The grids of one step.
 pub(crate) struct Neighbourhood<'a> {
     pub fluid: &'a Grid,
-    /// Fluid cell → neighbouring fluid cells.
-    pub fluid_fluid: &'a NeighborCells,
     /// The static and the moving boundary particles.
     pub boundary: [BoundaryLayer<'a>; 2],
 }
@@ -111,20 +107,22 @@ fn pack_density(
     cell: usize,
     pk: &mut Packed<4>,
 ) {
-    let fluid_cells = nb.fluid_fluid.of(cell);
-    let mut n = count_in(nb.fluid, fluid_cells);
-    for layer in &nb.boundary {
-        n += count_in(layer.grid, layer.cells.of(cell));
+    let coord = nb.fluid.coord(cell);
+    let fluid_cells = nb.fluid.cells_around(coord);
+    let boundary_cells = nb.boundary.each_ref().map(|l| l.grid.cells_around(coord));
+    let mut n = count_in(nb.fluid, &fluid_cells);
+    for (layer, cells) in nb.boundary.iter().zip(&boundary_cells) {
+        n += count_in(layer.grid, cells);
     }
     pk.start(n);
     let mut k = 0;
-    for_each_in(nb.fluid, fluid_cells, |j| {
+    for_each_in(nb.fluid, &fluid_cells, |j| {
         let xj = x[j];
         pk.set(k, [xj.x, xj.y, xj.z, p.mass]);
         k += 1;
     });
-    for layer in &nb.boundary {
-        for_each_in(layer.grid, layer.cells.of(cell), |b| {
+    for (layer, cells) in nb.boundary.iter().zip(&boundary_cells) {
+        for_each_in(layer.grid, cells, |b| {
             let xb = layer.x[b];
             pk.set(k, [xb.x, xb.y, xb.z, p.rest_density * layer.volume[b]]);
             k += 1;
@@ -235,11 +233,12 @@ fn pack_forces(
     cell: usize,
     pk: &mut ForceScratch,
 ) {
-    let fluid_cells = nb.fluid_fluid.of(cell);
-    pk.fluid.start(count_in(nb.fluid, fluid_cells));
-    let reach = CellReach::new(nb.fluid.coord(cell), p.h);
+    let coord = nb.fluid.coord(cell);
+    let fluid_cells = nb.fluid.cells_around(coord);
+    pk.fluid.start(count_in(nb.fluid, &fluid_cells));
+    let reach = CellReach::new(coord, p.h);
     let mut k = 0;
-    for_each_in(nb.fluid, fluid_cells, |j| {
+    for_each_in(nb.fluid, &fluid_cells, |j| {
         let xj = x[j];
         if reach.holds(&xj) {
             let vj = v[j];
@@ -258,16 +257,18 @@ fn pack_forces(
         }
     });
     pk.fluid.finish(k);
+    let boundary_cells = nb.boundary.each_ref().map(|l| l.grid.cells_around(coord));
     let n: usize = nb
         .boundary
         .iter()
-        .map(|layer| count_in(layer.grid, layer.cells.of(cell)))
+        .zip(&boundary_cells)
+        .map(|(layer, cells)| count_in(layer.grid, cells))
         .sum();
     pk.boundary.start(n);
     let mut k = 0;
-    for layer in &nb.boundary {
+    for (layer, cells) in nb.boundary.iter().zip(&boundary_cells) {
         let at_rest = layer.v.is_empty();
-        for_each_in(layer.grid, layer.cells.of(cell), |b| {
+        for_each_in(layer.grid, cells, |b| {
             let xb = layer.x[b];
             if reach.holds(&xb) {
                 let vb = if at_rest {
@@ -428,7 +429,6 @@ pub(crate) fn accelerations(
 pub(crate) fn boundary_reactions(
     p: &Params,
     boundary_grid: &Grid,
-    boundary_fluid: &NeighborCells,
     fluid_grid: &Grid,
     x: &[Vector3<f32>],
     v: &[Vector3<f32>],
@@ -445,8 +445,8 @@ pub(crate) fn boundary_reactions(
         .with_min_len(MIN_CHUNK)
         .for_each(|(b, force)| {
             let mut f = Vector3::zeros();
-            let cell = boundary_grid.cell_of(b);
-            for_each_in(fluid_grid, boundary_fluid.of(cell), |i| {
+            let coord = boundary_grid.coord(boundary_grid.cell_of(b));
+            for_each_in(fluid_grid, &fluid_grid.cells_around(coord), |i| {
                 if let Some(a) = boundary_pair_acceleration(
                     p,
                     &x[i],

@@ -1,7 +1,7 @@
 //! The fluid world: particles, boundary, and the step of Algorithm 1, lines 2–11.
 
 use crate::boundary::{BodyId, Boundary, BoundaryState, rest_distance, sample_box_surface};
-use crate::grid::{Grid, NeighborCells};
+use crate::grid::Grid;
 use crate::time_step::{cfl_time_step, cut_to_frame};
 use crate::wcsph::{self, BoundaryLayer, MIN_CHUNK, Neighbourhood, Params};
 use crate::{Config, ConfigError, CubicSpline, StepError};
@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 /// Wall-clock time spent in each phase of a step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PhaseTimes {
-    /// Grid rebuild, Z-order re-sort and cell adjacency.
+    /// Grid rebuild and Z-order re-sort.
     pub neighbours: Duration,
     /// Density and pressure.
     pub density: Duration,
@@ -83,11 +83,6 @@ pub struct World {
     pressure_terms: Vec<f32>,
     boundary: Boundary,
     grid: Grid,
-    fluid_fluid: NeighborCells,
-    /// Fluid cell → neighbouring cells of each boundary layer.
-    fluid_boundary: [NeighborCells; 2],
-    /// Moving-layer cell → neighbouring fluid cells.
-    boundary_fluid: NeighborCells,
     /// Flags of the in-place Z-order permutation.
     visited: Vec<bool>,
     time: f64,
@@ -334,9 +329,6 @@ impl World {
             pressure_terms: vec![0.0; n],
             boundary,
             grid: Grid::new(h),
-            fluid_fluid: NeighborCells::default(),
-            fluid_boundary: Default::default(),
-            boundary_fluid: NeighborCells::default(),
             visited: Vec::new(),
             time: 0.0,
             steps: 0,
@@ -390,13 +382,11 @@ impl World {
         self.boundary.body_motion_mut(id)
     }
 
-    /// Rebuilds the boundary grid and the fluid–boundary cell adjacency after bodies moved,
-    /// so that [`World::boundary`] is current for passes that run between steps (the
-    /// diffuse pass). [`World::step`] does this itself when needed.
+    /// Rebuilds the boundary grid after bodies moved, so that [`World::boundary`] is current
+    /// for passes that run between steps (the diffuse pass). [`World::step`] does this itself
+    /// when needed.
     pub fn refresh_boundary(&mut self) {
-        if self.boundary.update_grid() {
-            self.rebuild_boundary_adjacency();
-        }
+        self.boundary.update_grid();
     }
 
     /// Removes the fluid particles for which `inside(x)` holds (e.g. those a newly placed
@@ -487,13 +477,6 @@ impl World {
         &self.grid
     }
 
-    /// For each cell of [`World::fluid_grid`], its neighbouring non-empty cells: with
-    /// [`Grid::cell_of`] and [`Grid::cell_range`] they list a fluid particle's neighbour
-    /// candidates without hashing.
-    pub fn fluid_neighbor_cells(&self) -> &NeighborCells {
-        &self.fluid_fluid
-    }
-
     /// The body that holds the domain's walls, if `walls` is on.
     pub fn walls(&self) -> Option<BodyId> {
         self.config.walls.then_some(BodyId(0))
@@ -550,12 +533,7 @@ impl World {
         self.refresh_boundary();
         times.neighbours = t0.elapsed();
         let t0 = Instant::now();
-        let nb = neighbourhood(
-            &self.grid,
-            &self.fluid_fluid,
-            &self.fluid_boundary,
-            &self.boundary,
-        );
+        let nb = neighbourhood(&self.grid, &self.boundary);
         wcsph::density_pressure(
             &self.params,
             &nb,
@@ -603,7 +581,6 @@ impl World {
             wcsph::boundary_reactions(
                 &self.params,
                 grid,
-                &self.boundary_fluid,
                 &self.grid,
                 &self.positions,
                 &self.velocities,
@@ -743,45 +720,20 @@ impl World {
             self.grid.renumber_sorted();
         }
         self.boundary.update_grid();
-        self.rebuild_adjacency();
-    }
-
-    fn rebuild_adjacency(&mut self) {
-        self.grid.neighbor_cells(&self.grid, &mut self.fluid_fluid);
-        self.rebuild_boundary_adjacency();
-    }
-
-    fn rebuild_boundary_adjacency(&mut self) {
-        for (k, layer) in self.boundary.layers().iter().enumerate() {
-            self.grid
-                .neighbor_cells(layer.grid(), &mut self.fluid_boundary[k]);
-        }
-        if self.boundary.has_movable() {
-            self.boundary.layers()[Boundary::MOVING]
-                .grid()
-                .neighbor_cells(&self.grid, &mut self.boundary_fluid);
-        }
     }
 }
 
-/// The grids and adjacencies a step's passes read.
-fn neighbourhood<'a>(
-    grid: &'a Grid,
-    fluid_fluid: &'a NeighborCells,
-    fluid_boundary: &'a [NeighborCells; 2],
-    boundary: &'a Boundary,
-) -> Neighbourhood<'a> {
+/// The grids a step's passes read.
+fn neighbourhood<'a>(grid: &'a Grid, boundary: &'a Boundary) -> Neighbourhood<'a> {
     let layers = boundary.layers();
     let layer = |k: usize| BoundaryLayer {
         grid: layers[k].grid(),
-        cells: &fluid_boundary[k],
         x: layers[k].positions(),
         v: layers[k].velocities(),
         volume: layers[k].volumes(),
     };
     Neighbourhood {
         fluid: grid,
-        fluid_fluid,
         boundary: [layer(Boundary::STATIC), layer(Boundary::MOVING)],
     }
 }
@@ -864,7 +816,7 @@ mod tests {
     fn packed_passes_match_brute_force() {
         let w = disordered_world();
         let n = w.positions.len();
-        let nb = neighbourhood(&w.grid, &w.fluid_fluid, &w.fluid_boundary, &w.boundary);
+        let nb = neighbourhood(&w.grid, &w.boundary);
         let (mut rho, mut pres, mut pr) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         wcsph::density_pressure(&w.params, &nb, &w.positions, &mut rho, &mut pres, &mut pr);
         let mut acc = vec![Vector3::zeros(); n];

@@ -4,7 +4,7 @@
 #![warn(missing_docs)]
 
 use sph_core::nalgebra::Vector3;
-use sph_core::{Aabb, CubicSpline, Grid, NeighborCells, sample_block};
+use sph_core::{Aabb, CubicSpline, Grid, sample_block};
 use sph_diffuse::FluidState;
 
 /// A pool of fluid frozen at rest on a lattice: still water for the diffuse pass alone.
@@ -18,7 +18,6 @@ pub struct StillPool {
     positions: Vec<Vector3<f32>>,
     velocities: Vec<Vector3<f32>>,
     grid: Grid,
-    cells: NeighborCells,
 }
 
 impl StillPool {
@@ -28,8 +27,6 @@ impl StillPool {
         let velocities = vec![Vector3::zeros(); positions.len()];
         let mut grid = Grid::new(4.0 * r);
         grid.build(&positions);
-        let mut cells = NeighborCells::default();
-        grid.neighbor_cells(&grid, &mut cells);
         Self {
             radius: r,
             block,
@@ -37,7 +34,6 @@ impl StillPool {
             positions,
             velocities,
             grid,
-            cells,
         }
     }
 
@@ -55,7 +51,6 @@ impl StillPool {
             densities: None,
             rest_density: 1000.0,
             grid: &self.grid,
-            cells: &self.cells,
             kernel: CubicSpline::new(4.0 * self.radius),
             particle_radius: self.radius,
             particle_mass: 1000.0 * d * d * d,
