@@ -117,7 +117,7 @@ pub fn frame_of(
             positions: arrays(world.positions()),
             velocities: Some(arrays(world.velocities())),
             densities: Some(world.densities().to_vec()),
-            pressures: Some(world.pressures().to_vec()),
+            pressures: Some(world.pressures().collect()),
         }),
         diffuse: diffuse.map(|d| diffuse_frame(d.particles())),
         bodies: Vec::new(),

@@ -8,7 +8,11 @@
 //! not to the volume of the domain, and the domain may be unbounded.
 //!
 //! Where the points' bounding box holds only a few cells per point (a fluid in its tank), a
-//! dense table over the box replaces the hash table: a look-up is then one load.
+//! dense table over the box replaces the hash table: one bit per cell of the box and a
+//! running count every 64 cells rank the non-empty cells, so a look-up is at most three
+//! loads and a population count, and the table costs 1.5 bits per cell of the box plus
+//! 4 bytes per non-empty cell (a `u32` per cell of the box took 11 bytes per fluid particle
+//! for the reference dam break's walls).
 //!
 //! Two choices differ from the paper, both documented here:
 //! - the hash table uses open addressing with linear probing (the paper chains per bucket);
@@ -52,19 +56,23 @@ pub struct Grid {
     /// `order[cell_starts[c]..cell_starts[c + 1]]` are the particles of cell `c`.
     cell_starts: Vec<u32>,
     /// Open-addressed hash table of cell indices; `EMPTY` marks a free slot. Empty while
-    /// `dense` is in use.
+    /// the dense table is in use.
     table: Vec<u32>,
-    /// Where the points' bounding box holds few cells per point: the cell index of every
-    /// cell of the box, x fastest (`EMPTY` for empty cells), so that a look-up is one load.
-    dense: Vec<u32>,
+    /// Where the points' bounding box holds few cells per point: one bit per cell of the
+    /// box, x fastest, set for the non-empty cells. Empty while the hash table is in use.
+    dense_bits: Vec<u64>,
+    /// The number of bits set in `dense_bits` before each word.
+    dense_rank: Vec<u32>,
+    /// The cell indices of the set bits, in the order of the bits.
+    dense_cells: Vec<u32>,
     /// Smallest cell coordinates and extent (in cells) of the points' bounding box, which
-    /// `dense` covers when in use.
+    /// the dense table covers when in use.
     box_min: CellCoord,
     box_extent: [u64; 3],
 }
 
 /// A bounding box of at most this many cells per point, plus a constant, gets a dense
-/// look-up table (at most 16 bytes a point): a dam break spread over its tank has about
+/// look-up table (at most 0.75 bytes a point plus 4 a cell): a dam break spread over its tank has about
 /// 2.5 cells of the box per fluid particle.
 const DENSE_CELLS_PER_POINT: u64 = 4;
 const DENSE_CELLS_EXTRA: u64 = 4096;
@@ -230,15 +238,12 @@ impl Grid {
         self.box_extent = extent;
         if n > 0 && box_cells <= DENSE_CELLS_PER_POINT * n as u64 + DENSE_CELLS_EXTRA {
             self.table.clear();
-            self.dense.clear();
-            self.dense.resize(box_cells as usize, EMPTY);
-            for (c, coord) in self.cell_coords.iter().enumerate() {
-                let slot = self.dense_slot(coord).expect("a cell of the box");
-                self.dense[slot] = c as u32;
-            }
+            self.build_dense(box_cells as usize);
             return;
         }
-        self.dense.clear();
+        self.dense_bits.clear();
+        self.dense_rank.clear();
+        self.dense_cells.clear();
         let size = (2 * self.cell_coords.len()).next_power_of_two().max(16);
         self.table.clear();
         self.table.resize(size, EMPTY);
@@ -250,6 +255,49 @@ impl Grid {
             }
             self.table[slot] = c as u32;
         }
+    }
+
+    /// Fills the dense table over the points' box of `box_cells` cells.
+    fn build_dense(&mut self, box_cells: usize) {
+        let mut bits = std::mem::take(&mut self.dense_bits);
+        bits.clear();
+        bits.resize(box_cells.div_ceil(64), 0);
+        for coord in &self.cell_coords {
+            let slot = self.dense_slot(coord).expect("a cell of the box");
+            bits[slot / 64] |= 1 << (slot % 64);
+        }
+        self.dense_rank.clear();
+        let mut count = 0;
+        for w in &bits {
+            self.dense_rank.push(count);
+            count += w.count_ones();
+        }
+        self.dense_bits = bits;
+        self.dense_cells.clear();
+        self.dense_cells.resize(self.cell_coords.len(), EMPTY);
+        for (c, coord) in self.cell_coords.iter().enumerate() {
+            let slot = self.dense_slot(coord).expect("a cell of the box");
+            let rank = self.dense_rank_of(slot).expect("a non-empty cell");
+            self.dense_cells[rank] = c as u32;
+        }
+    }
+
+    /// The rank of box cell `slot` among the non-empty ones, if it is non-empty.
+    #[inline]
+    fn dense_rank_of(&self, slot: usize) -> Option<usize> {
+        let word = self.dense_bits[slot / 64];
+        let bit = slot % 64;
+        if (word >> bit) & 1 == 0 {
+            return None;
+        }
+        let below = (word & ((1 << bit) - 1)).count_ones();
+        Some(self.dense_rank[slot / 64] as usize + below as usize)
+    }
+
+    /// The cell index at box cell `slot` of the dense table, if it is non-empty.
+    #[inline]
+    fn dense_cell(&self, slot: usize) -> Option<u32> {
+        self.dense_rank_of(slot).map(|r| self.dense_cells[r])
     }
 
     /// The place of `coord` in the dense table, if it lies in its box.
@@ -280,12 +328,15 @@ impl Grid {
         }
     }
 
-    /// Frees the sort scratch kept for the next [`Grid::build`]: for a grid that is built once
-    /// (static boundaries) it is 8–32 bytes per point held for nothing.
+    /// Frees the sort scratch kept for the next [`Grid::build`], and the spare capacity of
+    /// the cell lists: for a grid that is built once (static boundaries) they are 8–32 bytes
+    /// per point and up to half the cell lists, held for nothing.
     pub fn release_scratch(&mut self) {
         self.small_keys = Vec::new();
         self.keys = Vec::new();
         self.wide_keys = Vec::new();
+        self.cell_coords.shrink_to_fit();
+        self.cell_starts.shrink_to_fit();
     }
 
     /// Sorts the points by `key` in the scratch `keys` and groups them into cells; returns the
@@ -374,9 +425,8 @@ impl Grid {
     /// The index of the non-empty cell with coordinates `coord`, if any.
     #[inline]
     pub fn find(&self, coord: &CellCoord) -> Option<usize> {
-        if !self.dense.is_empty() {
-            let c = self.dense[self.dense_slot(coord)?];
-            return (c != EMPTY).then_some(c as usize);
+        if !self.dense_bits.is_empty() {
+            return self.dense_cell(self.dense_slot(coord)?).map(|c| c as usize);
         }
         if self.table.is_empty() {
             return None;
@@ -441,16 +491,17 @@ impl Grid {
             return out;
         }
         let mut k = 0;
-        if !self.dense.is_empty() && (0..3).all(|a| lo[a] >= 0 && lo[a] + 2 < extent[a]) {
+        if !self.dense_bits.is_empty() && (0..3).all(|a| lo[a] >= 0 && lo[a] + 2 < extent[a]) {
             let (ex, exy) = (extent[0] as usize, (extent[0] * extent[1]) as usize);
             let base = lo[0] as usize + lo[1] as usize * ex + lo[2] as usize * exy;
             for dz in 0..3 {
                 for dy in 0..3 {
-                    let row = &self.dense[base + dy * ex + dz * exy..][..3];
-                    for &c in row {
-                        // Branch-free: the slot is overwritten unless the cell is non-empty.
-                        out.cells[k] = c;
-                        k += (c != EMPTY) as usize;
+                    let row = base + dy * ex + dz * exy;
+                    for slot in row..row + 3 {
+                        if let Some(c) = self.dense_cell(slot) {
+                            out.cells[k] = c;
+                            k += 1;
+                        }
                     }
                 }
             }
@@ -614,7 +665,11 @@ mod tests {
         assert_eq!(grid.cell_of, fresh.cell_of);
         assert_eq!(grid.cell_coords, fresh.cell_coords);
         assert_eq!(grid.cell_starts, fresh.cell_starts);
-        assert_eq!((&grid.table, &grid.dense), (&fresh.table, &fresh.dense));
+        assert_eq!(grid.table, fresh.table);
+        assert_eq!(
+            (&grid.dense_bits, &grid.dense_rank, &grid.dense_cells),
+            (&fresh.dense_bits, &fresh.dense_rank, &fresh.dense_cells)
+        );
     }
 
     #[test]

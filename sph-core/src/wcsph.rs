@@ -157,18 +157,16 @@ pub(crate) fn density_pressure(
     nb: &Neighbourhood,
     x: &[Vector3<f32>],
     density: &mut [f32],
-    pressure: &mut [f32],
     pressure_term: &mut [f32],
 ) {
     density
         .par_chunks_mut(CHUNK)
-        .zip(pressure.par_chunks_mut(CHUNK))
         .zip(pressure_term.par_chunks_mut(CHUNK))
         .enumerate()
-        .for_each(|(chunk, ((rho, pres), pr))| {
+        .for_each(|(chunk, (rho, pr))| {
             DENSITY_SCRATCH.with_borrow_mut(|(pk, packed)| {
                 *packed = None;
-                for (k, ((rho, pres), pr)) in rho.iter_mut().zip(pres).zip(pr).enumerate() {
+                for (k, (rho, pr)) in rho.iter_mut().zip(pr).enumerate() {
                     let i = chunk * CHUNK + k;
                     let cell = nb.fluid.cell_of(i);
                     if *packed != Some(cell) {
@@ -178,7 +176,6 @@ pub(crate) fn density_pressure(
                     let d = weighted_kernel_sum(&p.kernel, &x[i], pk);
                     let pi = tait_pressure(d, p.rest_density, p.stiffness);
                     *rho = d;
-                    *pres = pi;
                     *pr = pi / (d * d);
                 }
             })

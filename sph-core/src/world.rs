@@ -79,7 +79,6 @@ pub struct World {
     velocities: Vec<Vector3<f32>>,
     accelerations: Vec<Vector3<f32>>,
     densities: Vec<f32>,
-    pressures: Vec<f32>,
     pressure_terms: Vec<f32>,
     boundary: Boundary,
     grid: Grid,
@@ -325,7 +324,6 @@ impl World {
             velocities,
             accelerations: vec![Vector3::zeros(); n],
             densities: vec![rest_density; n],
-            pressures: vec![0.0; n],
             pressure_terms: vec![0.0; n],
             boundary,
             grid: Grid::new(h),
@@ -413,7 +411,6 @@ impl World {
         retain(&mut self.velocities, &keep);
         retain(&mut self.accelerations, &keep);
         retain(&mut self.densities, &keep);
-        retain(&mut self.pressures, &keep);
         retain(&mut self.pressure_terms, &keep);
         self.sort_and_rebuild(true);
         Ok(removed)
@@ -451,9 +448,14 @@ impl World {
         &self.densities
     }
 
-    /// Fluid pressures of the last step (Pa).
-    pub fn pressures(&self) -> &[f32] {
-        &self.pressures
+    /// Fluid pressures of the last step (Pa): the equation of state of
+    /// [`World::densities`], evaluated here rather than stored (4 bytes a particle), the same
+    /// values the step used.
+    pub fn pressures(&self) -> impl ExactSizeIterator<Item = f32> + '_ {
+        let (rho0, b) = (self.params.rest_density, self.params.stiffness);
+        self.densities
+            .iter()
+            .map(move |&d| wcsph::tait_pressure(d, rho0, b))
     }
 
     /// Mass of one fluid particle, `ρ0·(2r)³` (kg).
@@ -539,7 +541,6 @@ impl World {
             &nb,
             &self.positions,
             &mut self.densities,
-            &mut self.pressures,
             &mut self.pressure_terms,
         );
         let rho0 = self.params.rest_density;
@@ -697,6 +698,9 @@ impl World {
     /// Rebuilds the fluid grid over the current positions; with `resort`, first re-orders the
     /// particle arrays along the grid's Z-order so that neighbours sit close in memory.
     fn sort_and_rebuild(&mut self, resort: bool) {
+        // The boundary first: the static grid's sort scratch is freed before the fluid's is
+        // allocated, so the two never add up to the peak.
+        self.boundary.update_grid();
         self.grid.build(&self.positions);
         if resort {
             // Every per-particle array, so that the last step's densities, pressures and
@@ -712,14 +716,12 @@ impl World {
             }
             for array in [
                 &mut self.densities,
-                &mut self.pressures,
                 &mut self.pressure_terms,
             ] {
                 permute_in_place(array, order, &mut self.visited);
             }
             self.grid.renumber_sorted();
         }
-        self.boundary.update_grid();
     }
 }
 
@@ -817,8 +819,8 @@ mod tests {
         let w = disordered_world();
         let n = w.positions.len();
         let nb = neighbourhood(&w.grid, &w.boundary);
-        let (mut rho, mut pres, mut pr) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        wcsph::density_pressure(&w.params, &nb, &w.positions, &mut rho, &mut pres, &mut pr);
+        let (mut rho, mut pr) = (vec![0.0; n], vec![0.0; n]);
+        wcsph::density_pressure(&w.params, &nb, &w.positions, &mut rho, &mut pr);
         let mut acc = vec![Vector3::zeros(); n];
         wcsph::accelerations(
             &w.params,

@@ -54,7 +54,7 @@ fn column_at_rest_is_hydrostatic() {
         }
         let k = ((x.y / height) * bins.len() as f32) as usize;
         bins[k].0 += depth as f64;
-        bins[k].1 += *p as f64;
+        bins[k].1 += p as f64;
         bins[k].2 += 1;
     }
     let bottom = rho0 as f64 * g as f64 * height as f64;
