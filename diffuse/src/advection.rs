@@ -73,18 +73,15 @@ fn pack_fluid_around(fluid: &FluidState, coord: CellCoord, pk: &mut Packed<6>) {
         .sum();
     pk.start(n);
     let reach = CellReach::new(coord, h);
-    let order = grid.order();
     let mut k = 0;
-    for &c in cells.iter() {
-        for &j in &order[grid.cell_range(c as usize)] {
-            let xj = fluid.positions[j as usize];
-            if reach.holds(&xj) {
-                let vj = fluid.velocities[j as usize];
-                pk.set(k, [xj.x, xj.y, xj.z, vj.x, vj.y, vj.z]);
-                k += 1;
-            }
+    grid.for_each_point_in(&cells, |j| {
+        let xj = fluid.positions[j];
+        if reach.holds(&xj) {
+            let vj = fluid.velocities[j];
+            pk.set(k, [xj.x, xj.y, xj.z, vj.x, vj.y, vj.z]);
+            k += 1;
         }
-    }
+    });
     pk.finish(k);
 }
 

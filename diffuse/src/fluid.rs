@@ -96,16 +96,14 @@ impl<'a> FluidState<'a> {
     ) {
         let h = self.kernel.support_radius();
         let h2 = h * h;
-        let order = self.grid.order();
         let coord = sph_core::grid::cell_coord(x, 1.0 / h);
-        for &c in self.grid.cells_around(coord).iter() {
-            for &j in &order[self.grid.cell_range(c as usize)] {
-                let xj = &self.positions[j as usize];
+        self.grid
+            .for_each_point_in(&self.grid.cells_around(coord), |j| {
+                let xj = &self.positions[j];
                 if (x - xj).norm_squared() < h2 {
-                    f(j as usize, xj);
+                    f(j, xj);
                 }
-            }
-        }
+            });
     }
 
     /// Calls `f(j, x_ij, r)` for every fluid neighbour `j ≠ i` of fluid particle `i` within
@@ -114,17 +112,14 @@ impl<'a> FluidState<'a> {
     pub fn for_each_neighbor(&self, i: usize, mut f: impl FnMut(usize, Vector3<f32>, f32)) {
         let h2 = self.kernel.support_radius_squared();
         let xi = self.positions[i];
-        let order = self.grid.order();
         let coord = self.grid.coord(self.grid.cell_of(i));
-        for &c in self.grid.cells_around(coord).iter() {
-            for &j in &order[self.grid.cell_range(c as usize)] {
-                let j = j as usize;
+        self.grid
+            .for_each_point_in(&self.grid.cells_around(coord), |j| {
                 let xij = xi - self.positions[j];
                 let r2 = xij.norm_squared();
                 if r2 < h2 && r2 > 0.0 {
                     f(j, xij, r2.sqrt());
                 }
-            }
-        }
+            });
     }
 }

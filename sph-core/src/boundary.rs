@@ -133,7 +133,11 @@ impl Boundary {
     }
 
     /// Adds a body sampled as `points`, computing each particle's volume over the body's own
-    /// particles with `kernel`.
+    /// particles with `kernel`. A static body's particles are stored in the Z-order of its
+    /// own grid rather than as given (**[choice]**): nothing moves them later, and a layer
+    /// that holds one static body (the domain's walls) then has its points in grid order,
+    /// which spares its grid 8 bytes a particle. Movable bodies keep their order, which
+    /// their owner's pose updates rely on.
     pub(crate) fn add_body(
         &mut self,
         points: &[Vector3<f32>],
@@ -151,11 +155,22 @@ impl Boundary {
                 1.0 / delta
             })
             .collect();
+        let order = match grid.order() {
+            Some(order) if !movable => order.to_vec(),
+            _ => Vec::new(),
+        };
+        drop(grid);
         let index = if movable { Self::MOVING } else { Self::STATIC };
         let layer = &mut self.layers[index];
         let start = layer.positions.len();
-        layer.positions.extend_from_slice(points);
-        layer.volumes.extend(volumes);
+        if order.is_empty() {
+            layer.positions.extend_from_slice(points);
+            layer.volumes.extend(volumes);
+        } else {
+            let sorted = order.iter().map(|&j| j as usize);
+            layer.positions.extend(sorted.clone().map(|j| points[j]));
+            layer.volumes.extend(sorted.map(|j| volumes[j]));
+        }
         // Static particles keep no velocity (zero) and no force (never applied).
         if movable {
             layer
@@ -213,7 +228,8 @@ impl Boundary {
         }
     }
 
-    /// Body `id`'s particle positions (m).
+    /// Body `id`'s particle positions (m): for a movable body in the order they were given,
+    /// for a static one in the Z-order of its own grid.
     pub fn body_positions(&self, id: BodyId) -> &[Vector3<f32>] {
         self.part(id, |l| &l.positions)
     }
@@ -475,8 +491,10 @@ mod tests {
                 .collect();
             let mut b = Boundary::new(0.2);
             let id = b.add_body(&pts, false, &kernel);
-            // The particle at the centre.
-            b.body_volumes(id)[pts.len() / 2]
+            // The particle at the centre (a static body is stored in Z-order).
+            let centre = pts[pts.len() / 2];
+            let k = b.body_positions(id).iter().position(|x| *x == centre);
+            b.body_volumes(id)[k.expect("the centre particle")]
         };
         let ratio = plane(0.02) / plane(0.04);
         assert!((ratio - 0.25).abs() < 0.01, "ratio {ratio}");

@@ -34,7 +34,10 @@ pub type CellCoord = [i32; 3];
 /// A compact-hashing grid over one point set.
 ///
 /// Built from positions with [`Grid::build`]; the particle arrays themselves are not moved.
-/// `order()` lists the particle indices grouped by cell, cells in Z-order.
+/// [`Grid::order`] lists the particle indices grouped by cell, cells in Z-order — unless the
+/// points are in that order already (the solver re-sorts its fluid along it every step, and
+/// a single static body is stored in it), in which case nothing per point is stored beyond
+/// the sort scratch: cell `c` holds the points `cell_range(c)` themselves.
 #[derive(Clone, Debug, Default)]
 pub struct Grid {
     cell_size: f32,
@@ -47,9 +50,13 @@ pub struct Grid {
     keys: Vec<(u64, u32)>,
     /// … 96-bit ones beyond (32 bytes a point).
     wide_keys: Vec<(u128, u32)>,
-    /// Particle indices, grouped by cell, cells in Z-order.
+    /// Number of points.
+    len: usize,
+    /// Whether the points are in grid order, `order` and `cell_of` then being empty.
+    in_order: bool,
+    /// Particle indices, grouped by cell, cells in Z-order; empty while `in_order`.
     order: Vec<u32>,
-    /// For each particle, the index of its cell in `cell_coords`.
+    /// For each particle, the index of its cell in `cell_coords`; empty while `in_order`.
     cell_of: Vec<u32>,
     /// Coordinates of the non-empty cells, in Z-order.
     cell_coords: Vec<CellCoord>,
@@ -198,9 +205,63 @@ impl Grid {
         self.cell_size
     }
 
-    /// Rebuilds the grid over `positions`. All positions must be finite.
+    /// Rebuilds the grid over `positions`. All positions must be finite, and there must be
+    /// fewer than 2³¹ of them.
     pub fn build(&mut self, positions: &[Vector3<f32>]) {
+        self.build_cells(positions);
+        let in_order = match self.permutation() {
+            Permutation::Small(k) => k.iter().enumerate().all(|(i, p)| p.1 as usize == i),
+            Permutation::Narrow(k) => k.iter().enumerate().all(|(i, p)| p.1 as usize == i),
+            Permutation::Wide(k) => k.iter().enumerate().all(|(i, p)| p.1 as usize == i),
+        };
+        self.in_order = in_order;
+        if in_order {
+            self.order = Vec::new();
+            self.cell_of = Vec::new();
+            return;
+        }
+        let mut order = std::mem::take(&mut self.order);
+        order.clear();
+        let perm = self.permutation();
+        order.extend((0..perm.len()).map(|k| perm.source(k) as u32));
+        let mut cell_of = std::mem::take(&mut self.cell_of);
+        cell_of.resize(order.len(), 0);
+        for c in 0..self.cell_count() {
+            for &i in &order[self.cell_range(c)] {
+                cell_of[i as usize] = c as u32;
+            }
+        }
+        self.order = order;
+        self.cell_of = cell_of;
+    }
+
+    /// Builds the grid over `positions` as they will be once re-ordered by the returned
+    /// permutation (the Z-order sort): the caller must move every point `source(k)` to `k`.
+    /// The grid then holds nothing per point but the sort scratch the permutation lives in.
+    pub(crate) fn build_sorted(&mut self, positions: &[Vector3<f32>]) -> Permutation<'_> {
+        self.build_cells(positions);
+        self.in_order = true;
+        self.order = Vec::new();
+        self.cell_of = Vec::new();
+        self.permutation()
+    }
+
+    /// The sort scratch as the permutation that sorts the points.
+    fn permutation(&mut self) -> Permutation<'_> {
+        if !self.small_keys.is_empty() {
+            Permutation::Small(&mut self.small_keys)
+        } else if !self.keys.is_empty() {
+            Permutation::Narrow(&mut self.keys)
+        } else {
+            Permutation::Wide(&mut self.wide_keys)
+        }
+    }
+
+    /// Sorts the points and groups them into cells: the cell lists and the look-up table.
+    fn build_cells(&mut self, positions: &[Vector3<f32>]) {
         let n = positions.len();
+        assert!(n < 1 << 31, "a grid holds fewer than 2³¹ points");
+        self.len = n;
         let inv = self.inv_cell_size;
         let (coords_min, coords_max) = cell_bounds(positions, inv);
         let spans_under = |bits: u32| {
@@ -314,20 +375,6 @@ impl Grid {
         Some(slot)
     }
 
-    /// Makes the grid describe its point set after the caller re-ordered it by
-    /// [`Grid::order`] (the Z-order sort): particle `k` is now the one that was `order[k]`.
-    /// The cells are unchanged, so this is exactly what [`Grid::build`] over the re-ordered
-    /// points would give — the order becomes the identity — without a second sort.
-    pub fn renumber_sorted(&mut self) {
-        for (k, o) in self.order.iter_mut().enumerate() {
-            *o = k as u32;
-        }
-        for c in 0..self.cell_coords.len() {
-            let range = self.cell_range(c);
-            self.cell_of[range].fill(c as u32);
-        }
-    }
-
     /// Frees the sort scratch kept for the next [`Grid::build`], and the spare capacity of
     /// the cell lists: for a grid that is built once (static boundaries) they are 8–32 bytes
     /// per point and up to half the cell lists, held for nothing.
@@ -352,45 +399,33 @@ impl Grid {
         keys
     }
 
-    /// Groups the sorted points into cells: `order`, `cell_of`, `cell_coords`,
-    /// `cell_starts`; `sorted` yields each point's index and whether it starts a new cell.
+    /// Groups the sorted points into cells (`cell_coords`, `cell_starts`); `sorted` yields
+    /// each point's index and whether it starts a new cell.
     fn group_cells(
         &mut self,
         positions: &[Vector3<f32>],
         sorted: impl Iterator<Item = (u32, bool)>,
     ) {
-        let n = positions.len();
         let inv = self.inv_cell_size;
-        let mut order = std::mem::take(&mut self.order);
-        let mut cell_of = std::mem::take(&mut self.cell_of);
-        let mut cell_coords = std::mem::take(&mut self.cell_coords);
-        let mut cell_starts = std::mem::take(&mut self.cell_starts);
-        order.clear();
-        cell_of.resize(n, 0);
-        cell_coords.clear();
-        cell_starts.clear();
+        self.cell_coords.clear();
+        self.cell_starts.clear();
         for (k, (i, new_cell)) in sorted.enumerate() {
-            order.push(i);
             if new_cell {
-                cell_starts.push(k as u32);
-                cell_coords.push(cell_coord(&positions[i as usize], inv));
+                self.cell_starts.push(k as u32);
+                self.cell_coords
+                    .push(cell_coord(&positions[i as usize], inv));
             }
-            cell_of[i as usize] = (cell_coords.len() - 1) as u32;
         }
-        self.order = order;
-        self.cell_of = cell_of;
-        self.cell_coords = cell_coords;
-        self.cell_starts = cell_starts;
     }
 
     /// Number of points the grid was built over.
     pub fn len(&self) -> usize {
-        self.order.len()
+        self.len
     }
 
     /// Whether the grid holds no point.
     pub fn is_empty(&self) -> bool {
-        self.order.is_empty()
+        self.len == 0
     }
 
     /// Number of non-empty cells.
@@ -398,16 +433,59 @@ impl Grid {
         self.cell_coords.len()
     }
 
-    /// Particle indices grouped by cell, cells in Z-order. Re-ordering particle arrays by this
+    /// Particle indices grouped by cell, cells in Z-order; `None` when the points are in that
+    /// order already (the `k`-th is point `k`). Re-ordering particle arrays by this
     /// permutation is the solver's Z-order sort.
-    pub fn order(&self) -> &[u32] {
-        &self.order
+    pub fn order(&self) -> Option<&[u32]> {
+        (!self.in_order).then_some(&self.order[..])
     }
 
-    /// The index of the cell that holds particle `i`.
+    /// The particles of cell `c`, in grid order.
+    #[inline]
+    pub fn points_in(&self, c: usize) -> CellPoints<'_> {
+        let range = self.cell_range(c);
+        if self.in_order {
+            CellPoints::InOrder(range)
+        } else {
+            CellPoints::Listed(self.order[range].iter())
+        }
+    }
+
+    /// Calls `f(j)` for every particle `j` of the cells `cells`, in grid order.
+    #[inline(always)]
+    pub fn for_each_point_in(&self, cells: &[u32], mut f: impl FnMut(usize)) {
+        if self.in_order {
+            for &c in cells {
+                for j in self.cell_range(c as usize) {
+                    f(j);
+                }
+            }
+        } else {
+            for &c in cells {
+                for &j in &self.order[self.cell_range(c as usize)] {
+                    f(j as usize);
+                }
+            }
+        }
+    }
+
+    /// The index of the cell that holds particle `i` (a binary search over the cells when the
+    /// points are in grid order; [`Grid::walk_cells`] is O(1) per point).
     #[inline]
     pub fn cell_of(&self, i: usize) -> usize {
-        self.cell_of[i] as usize
+        if self.in_order {
+            self.cell_starts.partition_point(|&s| s as usize <= i) - 1
+        } else {
+            self.cell_of[i] as usize
+        }
+    }
+
+    /// The cells of points asked for in increasing index order, in O(1) per point.
+    pub fn walk_cells(&self) -> CellWalk<'_> {
+        CellWalk {
+            grid: self,
+            cell: 0,
+        }
     }
 
     /// The coordinates of cell `c`.
@@ -459,10 +537,10 @@ impl Grid {
         let r2 = radius * radius;
         for nc in block_around(cell_coord(x, self.inv_cell_size)) {
             if let Some(cell) = self.find(&nc) {
-                for &j in &self.order[self.cell_range(cell)] {
-                    let xj = &positions[j as usize];
+                for j in self.points_in(cell) {
+                    let xj = &positions[j];
                     if (x - xj).norm_squared() < r2 {
-                        f(j as usize, xj);
+                        f(j, xj);
                     }
                 }
             }
@@ -518,6 +596,107 @@ impl Grid {
     }
 }
 
+/// The particles of one cell, from [`Grid::points_in`].
+#[derive(Clone, Debug)]
+pub enum CellPoints<'a> {
+    /// The points are in grid order: the cell holds these indices.
+    InOrder(Range<usize>),
+    /// The cell's entries of [`Grid::order`].
+    Listed(std::slice::Iter<'a, u32>),
+}
+
+impl Iterator for CellPoints<'_> {
+    type Item = usize;
+
+    #[inline]
+    fn next(&mut self) -> Option<usize> {
+        match self {
+            CellPoints::InOrder(r) => r.next(),
+            CellPoints::Listed(it) => it.next().map(|&j| j as usize),
+        }
+    }
+}
+
+/// The cell of each point of a grid, asked for in increasing index order ([`Grid::walk_cells`]).
+pub struct CellWalk<'a> {
+    grid: &'a Grid,
+    cell: usize,
+}
+
+impl CellWalk<'_> {
+    /// The cell that holds point `i`; O(1) when `i` is in the last cell asked for or the next.
+    #[inline]
+    pub fn cell_of(&mut self, i: usize) -> usize {
+        let g = self.grid;
+        if !g.in_order {
+            return g.cell_of[i] as usize;
+        }
+        let starts = &g.cell_starts;
+        let inside = |c: usize| starts[c] as usize <= i && i < starts[c + 1] as usize;
+        if !(self.cell < g.cell_count() && inside(self.cell)) {
+            self.cell = if self.cell + 1 < g.cell_count() && inside(self.cell + 1) {
+                self.cell + 1
+            } else {
+                g.cell_of(i)
+            };
+        }
+        self.cell
+    }
+}
+
+/// The permutation that sorts a grid's points, living in its sort scratch: point
+/// `source(k)` goes to place `k`. Each place can be marked once (the top bit of its index),
+/// for an in-place re-order along the cycles.
+pub(crate) enum Permutation<'a> {
+    Small(&'a mut [(u32, u32)]),
+    Narrow(&'a mut [(u64, u32)]),
+    Wide(&'a mut [(u128, u32)]),
+}
+
+const MARK: u32 = 1 << 31;
+
+impl Permutation<'_> {
+    #[inline]
+    fn entry(&self, k: usize) -> u32 {
+        match self {
+            Permutation::Small(p) => p[k].1,
+            Permutation::Narrow(p) => p[k].1,
+            Permutation::Wide(p) => p[k].1,
+        }
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        match self {
+            Permutation::Small(p) => p.len(),
+            Permutation::Narrow(p) => p.len(),
+            Permutation::Wide(p) => p.len(),
+        }
+    }
+
+    /// The point that goes to place `k`.
+    #[inline]
+    pub fn source(&self, k: usize) -> usize {
+        (self.entry(k) & !MARK) as usize
+    }
+
+    /// Whether place `k` is marked.
+    #[inline]
+    pub fn is_marked(&self, k: usize) -> bool {
+        self.entry(k) & MARK != 0
+    }
+
+    /// Marks place `k`.
+    #[inline]
+    pub fn mark(&mut self, k: usize) {
+        match self {
+            Permutation::Small(p) => p[k].1 |= MARK,
+            Permutation::Narrow(p) => p[k].1 |= MARK,
+            Permutation::Wide(p) => p[k].1 |= MARK,
+        }
+    }
+}
+
 /// The non-empty cells of one grid around a cell, from [`Grid::cells_around`]; dereferences
 /// to their indices.
 #[derive(Clone, Copy, Debug)]
@@ -558,13 +737,11 @@ mod tests {
     /// The cell-block path the solver uses, around the cell of `x`.
     fn block_query(grid: &Grid, points: &[Vector3<f32>], x: &Vector3<f32>, r: f32) -> Vec<usize> {
         let mut v = Vec::new();
-        for &c in grid.cells_around(cell_coord(x, grid.inv_cell_size)).iter() {
-            for &j in &grid.order()[grid.cell_range(c as usize)] {
-                if (x - points[j as usize]).norm_squared() < r * r {
-                    v.push(j as usize);
-                }
+        grid.for_each_point_in(&grid.cells_around(cell_coord(x, grid.inv_cell_size)), |j| {
+            if (x - points[j]).norm_squared() < r * r {
+                v.push(j);
             }
-        }
+        });
         v.sort();
         v
     }
@@ -573,7 +750,7 @@ mod tests {
         let mut grid = Grid::new(h);
         grid.build(points);
         assert_eq!(grid.len(), points.len());
-        let mut seen = grid.order().to_vec();
+        let mut seen = listed(&grid);
         seen.sort();
         assert!(seen.iter().enumerate().all(|(k, &j)| k == j as usize));
         for (i, x) in points.iter().enumerate() {
@@ -585,6 +762,7 @@ mod tests {
             );
             assert_eq!(block_query(&grid, points, x, h), expected, "point {i}");
             assert_eq!(grid.cell_of(i), grid.find(&cell_coord(x, 1.0 / h)).unwrap());
+            assert!(grid.points_in(grid.cell_of(i)).any(|j| j == i));
         }
         // Queries from points that are not in the set.
         for x in points
@@ -647,22 +825,44 @@ mod tests {
         }
     }
 
+    /// Every point in grid order, through the public cell lists.
+    fn listed(grid: &Grid) -> Vec<u32> {
+        (0..grid.cell_count())
+            .flat_map(|c| grid.points_in(c))
+            .map(|j| j as u32)
+            .collect()
+    }
+
     #[test]
-    fn renumbering_equals_a_rebuild_over_the_sorted_points() {
+    fn sorted_build_equals_a_rebuild_over_the_sorted_points() {
         let points: Vec<_> = (0..500)
             .map(|k| {
                 let f = k as f32;
                 Vector3::new((f * 0.37).sin(), (f * 0.11).cos(), (f * 0.71).sin() * 0.5)
             })
             .collect();
+        let mut listing = Grid::new(0.2);
+        listing.build(&points);
+        let order = listing
+            .order()
+            .expect("the points are not in grid order")
+            .to_vec();
+        assert_eq!(order, listed(&listing));
         let mut grid = Grid::new(0.2);
-        grid.build(&points);
-        let sorted: Vec<_> = grid.order().iter().map(|&j| points[j as usize]).collect();
-        grid.renumber_sorted();
+        let perm = grid.build_sorted(&points);
+        assert!((0..perm.len()).all(|k| perm.source(k) == order[k] as usize));
+        let sorted: Vec<_> = order.iter().map(|&j| points[j as usize]).collect();
         let mut fresh = Grid::new(0.2);
         fresh.build(&sorted);
-        assert_eq!(grid.order(), fresh.order());
-        assert_eq!(grid.cell_of, fresh.cell_of);
+        // Points in grid order store no per-point lists.
+        assert_eq!((grid.order(), fresh.order()), (None, None));
+        assert!(fresh.cell_of.is_empty() && fresh.order.is_empty());
+        for (i, x) in sorted.iter().enumerate() {
+            assert_eq!(fresh.cell_of(i), fresh.find(&cell_coord(x, 5.0)).unwrap());
+            assert_eq!(fresh.walk_cells().cell_of(i), fresh.cell_of(i));
+        }
+        let mut walk = fresh.walk_cells();
+        assert!((0..sorted.len()).all(|i| walk.cell_of(i) == fresh.cell_of(i)));
         assert_eq!(grid.cell_coords, fresh.cell_coords);
         assert_eq!(grid.cell_starts, fresh.cell_starts);
         assert_eq!(grid.table, fresh.table);
@@ -711,7 +911,10 @@ mod tests {
         // Z-order: the first 8 points of the order are one 2×2×2 block of cells.
         let mut g = Grid::new(1.0);
         g.build(&points);
-        let first: Vec<_> = g.order()[..8].iter().map(|&j| points[j as usize]).collect();
+        let first: Vec<_> = listed(&g)[..8]
+            .iter()
+            .map(|&j| points[j as usize])
+            .collect();
         let span = |a: usize| {
             let v: Vec<f32> = first.iter().map(|p| p[a]).collect();
             v.iter().cloned().fold(f32::MIN, f32::max) - v.iter().cloned().fold(f32::MAX, f32::min)
@@ -744,7 +947,7 @@ mod tests {
             };
             let mut expected: Vec<u32> = (0..points.len() as u32).collect();
             expected.sort_by_key(|&j| code(j));
-            assert_eq!(grid.order(), &expected[..], "span {span}");
+            assert_eq!(listed(&grid), expected, "span {span}");
             check(&points, 1.0);
         }
     }

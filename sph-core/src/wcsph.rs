@@ -59,13 +59,8 @@ fn count_in(grid: &Grid, cells: &[u32]) -> usize {
 
 /// Calls `f(j)` for every particle of `grid` in `cells`.
 #[inline(always)]
-pub(crate) fn for_each_in(grid: &Grid, cells: &[u32], mut f: impl FnMut(usize)) {
-    let order = grid.order();
-    for &c in cells {
-        for &j in &order[grid.cell_range(c as usize)] {
-            f(j as usize);
-        }
-    }
+pub(crate) fn for_each_in(grid: &Grid, cells: &[u32], f: impl FnMut(usize)) {
+    grid.for_each_point_in(cells, f);
 }
 
 /// The Tait equation of state, `p = B((ρ/ρ0)^γ − 1)` with `γ = 7` (the paper's eq. 3 with the
@@ -166,9 +161,10 @@ pub(crate) fn density_pressure(
         .for_each(|(chunk, (rho, pr))| {
             DENSITY_SCRATCH.with_borrow_mut(|(pk, packed)| {
                 *packed = None;
+                let mut cells = nb.fluid.walk_cells();
                 for (k, (rho, pr)) in rho.iter_mut().zip(pr).enumerate() {
                     let i = chunk * CHUNK + k;
-                    let cell = nb.fluid.cell_of(i);
+                    let cell = cells.cell_of(i);
                     if *packed != Some(cell) {
                         pack_density(p, nb, x, cell, pk);
                         *packed = Some(cell);
@@ -398,9 +394,10 @@ pub(crate) fn accelerations(
             FORCE_SCRATCH.with_borrow_mut(|pk| {
                 pk.cell = None;
                 let (mut a2_max, mut v2_max) = (0.0_f32, 0.0_f32);
+                let mut cells = nb.fluid.walk_cells();
                 for (k, acc) in acc.iter_mut().enumerate() {
                     let i = chunk * CHUNK + k;
-                    let cell = nb.fluid.cell_of(i);
+                    let cell = cells.cell_of(i);
                     if pk.cell != Some(cell) {
                         pack_forces(p, nb, x, v, density, pressure_term, cell, pk);
                     }

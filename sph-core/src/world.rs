@@ -82,8 +82,6 @@ pub struct World {
     pressure_terms: Vec<f32>,
     boundary: Boundary,
     grid: Grid,
-    /// Flags of the in-place Z-order permutation.
-    visited: Vec<bool>,
     time: f64,
     steps: u64,
     frames: u64,
@@ -327,7 +325,6 @@ impl World {
             pressure_terms: vec![0.0; n],
             boundary,
             grid: Grid::new(h),
-            visited: Vec::new(),
             time: 0.0,
             steps: 0,
             frames: 0,
@@ -338,8 +335,10 @@ impl World {
     }
 
     /// Adds a boundary body sampled as `points` (world coordinates). A movable body's
-    /// particles are then moved by its owner through [`World::body_motion_mut`], and the
-    /// fluid's force on them is read from [`World::boundary_forces`].
+    /// particles keep the order given; they are then moved by its owner through
+    /// [`World::body_motion_mut`], and the fluid's force on them is read from
+    /// [`World::boundary_forces`]. A static body's particles are stored in Z-order instead
+    /// (see [`Boundary::body_positions`]).
     pub fn add_boundary_body(
         &mut self,
         points: &[Vector3<f32>],
@@ -701,26 +700,37 @@ impl World {
         // The boundary first: the static grid's sort scratch is freed before the fluid's is
         // allocated, so the two never add up to the peak.
         self.boundary.update_grid();
-        self.grid.build(&self.positions);
-        if resort {
-            // Every per-particle array, so that the last step's densities, pressures and
-            // accelerations still belong to the particles they are read with; in place along
-            // the permutation's cycles, one flag per particle instead of a copy of each.
-            let order = self.grid.order();
-            for array in [
-                &mut self.positions,
-                &mut self.velocities,
-                &mut self.accelerations,
-            ] {
-                permute_in_place(array, order, &mut self.visited);
+        if !resort {
+            self.grid.build(&self.positions);
+            return;
+        }
+        // Every per-particle array, so that the last step's densities and accelerations still
+        // belong to the particles they are read with: in place along the permutation's
+        // cycles, all arrays in one walk, the permutation's own scratch marking the places
+        // done.
+        let mut perm = self.grid.build_sorted(&self.positions);
+        let (x, v, a) = (
+            &mut self.positions,
+            &mut self.velocities,
+            &mut self.accelerations,
+        );
+        let (d, pt) = (&mut self.densities, &mut self.pressure_terms);
+        for start in 0..perm.len() {
+            if perm.is_marked(start) {
+                continue;
             }
-            for array in [
-                &mut self.densities,
-                &mut self.pressure_terms,
-            ] {
-                permute_in_place(array, order, &mut self.visited);
+            let first = (x[start], v[start], a[start], d[start], pt[start]);
+            let mut k = start;
+            loop {
+                perm.mark(k);
+                let src = perm.source(k);
+                if src == start {
+                    (x[k], v[k], a[k], d[k], pt[k]) = first;
+                    break;
+                }
+                (x[k], v[k], a[k], d[k], pt[k]) = (x[src], v[src], a[src], d[src], pt[src]);
+                k = src;
             }
-            self.grid.renumber_sorted();
         }
     }
 }
@@ -737,29 +747,6 @@ fn neighbourhood<'a>(grid: &'a Grid, boundary: &'a Boundary) -> Neighbourhood<'a
     Neighbourhood {
         fluid: grid,
         boundary: [layer(Boundary::STATIC), layer(Boundary::MOVING)],
-    }
-}
-
-/// Reorders `v` so that `v_new[k] = v_old[order[k]]`, following the permutation's cycles.
-fn permute_in_place<T: Copy>(v: &mut [T], order: &[u32], visited: &mut Vec<bool>) {
-    visited.clear();
-    visited.resize(v.len(), false);
-    for start in 0..v.len() {
-        if visited[start] {
-            continue;
-        }
-        let first = v[start];
-        let mut k = start;
-        loop {
-            visited[k] = true;
-            let src = order[k] as usize;
-            if src == start {
-                v[k] = first;
-                break;
-            }
-            v[k] = v[src];
-            k = src;
-        }
     }
 }
 
@@ -897,25 +884,49 @@ mod tests {
         );
     }
 
-    /// After a step that re-sorts, every per-particle array still belongs to the same
-    /// particle: the density read back is the one of the position read back.
+    /// The re-sort moves every per-particle array together: after a step has moved the
+    /// particles out of grid order, each particle's velocity, acceleration, density and
+    /// pressure term arrive where its position does, in the order a plain grid lists.
     #[test]
     fn arrays_stay_aligned_through_the_sort() {
         let mut w = disordered_world();
         w.step().unwrap();
-        let before: Vec<(Vector3<f32>, f32)> = w
-            .positions
-            .iter()
-            .zip(&w.densities)
-            .map(|(x, d)| (*x, *d))
-            .collect();
-        let order = w.grid.order().to_vec();
-        let mut sorted = before.clone();
-        permute_in_place(&mut sorted, &order, &mut Vec::new());
-        // Re-sorting by the current grid must move positions and densities together.
+        // Moved by the step's integration after its re-sort? Make sure of disorder.
+        w.positions.reverse();
+        let n = w.positions.len();
+        for i in 0..n {
+            w.densities[i] = i as f32;
+            w.pressure_terms[i] = -(i as f32);
+            w.velocities[i] = Vector3::new(i as f32, 0.0, 0.0);
+            w.accelerations[i] = Vector3::new(0.0, i as f32, 0.0);
+        }
+        let before = w.positions.clone();
+        let mut plain = Grid::new(w.grid.cell_size());
+        plain.build(&before);
+        let order = plain
+            .order()
+            .expect("reversed points are out of grid order")
+            .to_vec();
         w.sort_and_rebuild(true);
-        for (k, (x, d)) in sorted.iter().enumerate() {
-            assert_eq!((w.positions[k], w.densities[k]), (*x, *d));
+        assert_eq!(w.grid.order(), None);
+        for (k, &j) in order.iter().enumerate() {
+            let j = j as usize;
+            assert_eq!(w.positions[k], before[j]);
+            assert_eq!(
+                (w.densities[k], w.pressure_terms[k]),
+                (j as f32, -(j as f32))
+            );
+            assert_eq!(w.velocities[k].x, j as f32);
+            assert_eq!(w.accelerations[k].y, j as f32);
+        }
+        for c in 0..w.grid.cell_count() {
+            assert_eq!(
+                w.grid.points_in(c).collect::<Vec<_>>(),
+                plain
+                    .points_in(c)
+                    .map(|j| order.iter().position(|&o| o as usize == j).unwrap())
+                    .collect::<Vec<_>>()
+            );
         }
     }
 }
