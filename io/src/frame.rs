@@ -180,7 +180,7 @@ pub struct DiffuseCounts {
 /// Milliseconds of wall time spent in each phase during one frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PhaseMs {
-    /// Grid rebuild, Z-order sort, cell adjacency.
+    /// Grid rebuild and Z-order sort.
     pub neighbours: f64,
     /// Density and pressure.
     pub density: f64,
