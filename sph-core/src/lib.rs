@@ -4,8 +4,9 @@
 //! Scheme towards Large Scale Diffuse Fluids" (Symmetry 2018), sections 3 and 5.
 //!
 //! Build a [`World`] from a [`Config`], call [`World::step`], read the state as slices
-//! (pressures are evaluated from the densities when read). Particles are stored as structure-of-arrays in `f32` and re-sorted along a Z-order curve
-//! every [`Config::sort_interval`] steps; each particle gathers its own sums, so results are
+//! (pressures are evaluated from the densities when read). Particles are stored as
+//! structure-of-arrays in `f32` and re-sorted along a Z-order curve every
+//! [`Config::sort_interval`] steps; each particle gathers its own sums, so results are
 //! bit-identical whatever the number of rayon threads. There is no global state and no
 //! thread of the crate's own: parallel loops run in the caller's rayon pool.
 #![warn(missing_docs)]
