@@ -8,7 +8,7 @@
 //! cell by cell over packed candidates ([`crate::lanes`]).
 
 use crate::lanes::{self, CellReach, Lane, Packed};
-use crate::{CubicSpline, Grid};
+use crate::{CellBlock, CubicSpline, Grid};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::cell::RefCell;
@@ -434,27 +434,40 @@ pub(crate) fn boundary_reactions(
     forces: &mut [Vector3<f32>],
 ) {
     forces
-        .par_iter_mut()
+        .par_chunks_mut(MIN_CHUNK)
         .enumerate()
-        .with_min_len(MIN_CHUNK)
-        .for_each(|(b, force)| {
-            let mut f = Vector3::zeros();
-            let coord = boundary_grid.coord(boundary_grid.cell_of(b));
-            for_each_in(fluid_grid, &fluid_grid.cells_around(coord), |i| {
-                if let Some(a) = boundary_pair_acceleration(
-                    p,
-                    &x[i],
-                    &v[i],
-                    density[i],
-                    pressure_term[i],
-                    &boundary_x[b],
-                    &boundary_v[b],
-                    boundary_volume[b],
-                ) {
-                    f -= a * p.mass;
-                }
-            });
-            *force = f;
+        .for_each(|(chunk, forces)| {
+            // A body's particles are sampled surface by surface, so neighbours in index
+            // order mostly share a cell: its block of fluid cells is looked up once.
+            let mut cached: Option<(usize, CellBlock)> = None;
+            for (k, force) in forces.iter_mut().enumerate() {
+                let b = chunk * MIN_CHUNK + k;
+                let cell = boundary_grid.cell_of(b);
+                let block = match cached {
+                    Some((c, block)) if c == cell => block,
+                    _ => {
+                        let block = fluid_grid.cells_around(boundary_grid.coord(cell));
+                        cached = Some((cell, block));
+                        block
+                    }
+                };
+                let mut f = Vector3::zeros();
+                for_each_in(fluid_grid, &block, |i| {
+                    if let Some(a) = boundary_pair_acceleration(
+                        p,
+                        &x[i],
+                        &v[i],
+                        density[i],
+                        pressure_term[i],
+                        &boundary_x[b],
+                        &boundary_v[b],
+                        boundary_volume[b],
+                    ) {
+                        f -= a * p.mass;
+                    }
+                });
+                *force = f;
+            }
         });
 }
 
