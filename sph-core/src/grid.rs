@@ -454,17 +454,11 @@ impl Grid {
     /// Calls `f(j)` for every particle `j` of the cells `cells`, in grid order.
     #[inline(always)]
     pub fn for_each_point_in(&self, cells: &[u32], mut f: impl FnMut(usize)) {
-        if self.in_order {
-            for &c in cells {
-                for j in self.cell_range(c as usize) {
-                    f(j);
-                }
-            }
-        } else {
-            for &c in cells {
-                for &j in &self.order[self.cell_range(c as usize)] {
-                    f(j as usize);
-                }
+        // One call site of `f`, so that the caller's body is inlined into the loop.
+        let order = (!self.in_order).then_some(&self.order[..]);
+        for &c in cells {
+            for k in self.cell_range(c as usize) {
+                f(order.map_or(k, |o| o[k] as usize));
             }
         }
     }
