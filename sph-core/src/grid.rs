@@ -79,10 +79,12 @@ pub struct Grid {
 }
 
 /// A bounding box of at most this many cells per point, plus a constant, gets a dense
-/// look-up table (at most 0.75 bytes a point plus 4 a cell): a dam break spread over its tank has about
-/// 2.5 cells of the box per fluid particle.
-const DENSE_CELLS_PER_POINT: u64 = 4;
-const DENSE_CELLS_EXTRA: u64 = 4096;
+/// look-up table: at most 6 bytes a point for the bits and their counts, plus 4 a cell. A dam
+/// break spread over its tank has about 2.5 cells of the box per fluid particle; a thin
+/// moving body in a wide box (scene 2's cylinders) has tens, and the hash table would cost
+/// it 27 probes per fluid cell per pass.
+const DENSE_CELLS_PER_POINT: u64 = 32;
+const DENSE_CELLS_EXTRA: u64 = 1 << 16;
 
 /// The smallest and largest cell coordinates of `positions` on each axis, for cells of edge
 /// `1/inv_cell_size` (`([i32::MAX; 3], [i32::MIN; 3])` for no position).
@@ -880,7 +882,8 @@ mod tests {
     fn colliding_hashes_are_kept_apart() {
         // Find two distinct cells with the same hash in a 16-slot table (the smallest).
         let base = [0, 0, 0];
-        let other = (1..10_000)
+        // Far enough that the two cells' box is too large for the dense table.
+        let other = (100..100_000)
             .map(|k| [k * 7, -k * 3, k * 11])
             .find(|c| hash(c, 15) == hash(&base, 15))
             .expect("a colliding cell");
@@ -893,6 +896,9 @@ mod tests {
                 other[2] as f32 + 0.5,
             ),
         ];
+        let mut grid = Grid::new(h);
+        grid.build(&points);
+        assert!(grid.dense_bits.is_empty() && grid.table.len() == 16);
         check(&points, h);
     }
 
