@@ -67,11 +67,7 @@ fn pack_fluid_around(fluid: &FluidState, coord: CellCoord, pk: &mut Packed<6>) {
     let h = fluid.kernel.support_radius();
     let grid = fluid.grid;
     let cells = grid.cells_around(coord);
-    let n = cells
-        .iter()
-        .map(|&c| grid.cell_range(c as usize).len())
-        .sum();
-    pk.start(n);
+    pk.start(grid.count_points_in(&cells));
     let reach = CellReach::new(coord, h);
     let mut k = 0;
     grid.for_each_point_in(&cells, |j| {

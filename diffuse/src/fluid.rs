@@ -92,18 +92,10 @@ impl<'a> FluidState<'a> {
     pub fn for_each_neighbor_of_point(
         &self,
         x: &Vector3<f32>,
-        mut f: impl FnMut(usize, &Vector3<f32>),
+        f: impl FnMut(usize, &Vector3<f32>),
     ) {
         let h = self.kernel.support_radius();
-        let h2 = h * h;
-        let coord = sph_core::grid::cell_coord(x, 1.0 / h);
-        self.grid
-            .for_each_point_in(&self.grid.cells_around(coord), |j| {
-                let xj = &self.positions[j];
-                if (x - xj).norm_squared() < h2 {
-                    f(j, xj);
-                }
-            });
+        self.grid.for_each_neighbor(x, h, self.positions, f);
     }
 
     /// Calls `f(j, x_ij, r)` for every fluid neighbour `j ≠ i` of fluid particle `i` within

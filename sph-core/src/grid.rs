@@ -211,11 +211,8 @@ impl Grid {
     /// fewer than 2³¹ of them.
     pub fn build(&mut self, positions: &[Vector3<f32>]) {
         self.build_cells(positions);
-        let in_order = match self.permutation() {
-            Permutation::Small(k) => k.iter().enumerate().all(|(i, p)| p.1 as usize == i),
-            Permutation::Narrow(k) => k.iter().enumerate().all(|(i, p)| p.1 as usize == i),
-            Permutation::Wide(k) => k.iter().enumerate().all(|(i, p)| p.1 as usize == i),
-        };
+        let perm = self.permutation();
+        let in_order = (0..perm.len()).all(|k| perm.source(k) == k);
         self.in_order = in_order;
         if in_order {
             self.order = Vec::new();
@@ -453,6 +450,15 @@ impl Grid {
         }
     }
 
+    /// Number of particles in the cells `cells`.
+    #[inline]
+    pub fn count_points_in(&self, cells: &[u32]) -> usize {
+        cells
+            .iter()
+            .map(|&c| self.cell_range(c as usize).len())
+            .sum()
+    }
+
     /// Calls `f(j)` for every particle `j` of the cells `cells`, in grid order.
     #[inline(always)]
     pub fn for_each_point_in(&self, cells: &[u32], mut f: impl FnMut(usize)) {
@@ -531,16 +537,13 @@ impl Grid {
     ) {
         debug_assert!(radius <= self.cell_size * (1.0 + 1e-6));
         let r2 = radius * radius;
-        for nc in block_around(cell_coord(x, self.inv_cell_size)) {
-            if let Some(cell) = self.find(&nc) {
-                for j in self.points_in(cell) {
-                    let xj = &positions[j];
-                    if (x - xj).norm_squared() < r2 {
-                        f(j, xj);
-                    }
-                }
+        let cells = self.cells_around(cell_coord(x, self.inv_cell_size));
+        self.for_each_point_in(&cells, |j| {
+            let xj = &positions[j];
+            if (x - xj).norm_squared() < r2 {
+                f(j, xj);
             }
-        }
+        });
     }
 
     /// The non-empty cells of this grid among the 3 × 3 × 3 block around the cell `coord`

@@ -48,21 +48,6 @@ pub(crate) struct Neighbourhood<'a> {
     pub boundary: [BoundaryLayer<'a>; 2],
 }
 
-/// Number of particles of `grid` in `cells`.
-#[inline]
-fn count_in(grid: &Grid, cells: &[u32]) -> usize {
-    cells
-        .iter()
-        .map(|&c| grid.cell_range(c as usize).len())
-        .sum()
-}
-
-/// Calls `f(j)` for every particle of `grid` in `cells`.
-#[inline(always)]
-pub(crate) fn for_each_in(grid: &Grid, cells: &[u32], f: impl FnMut(usize)) {
-    grid.for_each_point_in(cells, f);
-}
-
 /// The Tait equation of state, `p = B((ρ/ρ0)^γ − 1)` with `γ = 7` (the paper's eq. 3 with the
 /// sign erratum of scheme.md §1), clamped at 0 so free surfaces do not attract (**[choice]**).
 #[inline]
@@ -105,19 +90,19 @@ fn pack_density(
     let coord = nb.fluid.coord(cell);
     let fluid_cells = nb.fluid.cells_around(coord);
     let boundary_cells = nb.boundary.each_ref().map(|l| l.grid.cells_around(coord));
-    let mut n = count_in(nb.fluid, &fluid_cells);
+    let mut n = nb.fluid.count_points_in(&fluid_cells);
     for (layer, cells) in nb.boundary.iter().zip(&boundary_cells) {
-        n += count_in(layer.grid, cells);
+        n += layer.grid.count_points_in(cells);
     }
     pk.start(n);
     let mut k = 0;
-    for_each_in(nb.fluid, &fluid_cells, |j| {
+    nb.fluid.for_each_point_in(&fluid_cells, |j| {
         let xj = x[j];
         pk.set(k, [xj.x, xj.y, xj.z, p.mass]);
         k += 1;
     });
     for (layer, cells) in nb.boundary.iter().zip(&boundary_cells) {
-        for_each_in(layer.grid, cells, |b| {
+        layer.grid.for_each_point_in(cells, |b| {
             let xb = layer.x[b];
             pk.set(k, [xb.x, xb.y, xb.z, p.rest_density * layer.volume[b]]);
             k += 1;
@@ -228,10 +213,10 @@ fn pack_forces(
 ) {
     let coord = nb.fluid.coord(cell);
     let fluid_cells = nb.fluid.cells_around(coord);
-    pk.fluid.start(count_in(nb.fluid, &fluid_cells));
+    pk.fluid.start(nb.fluid.count_points_in(&fluid_cells));
     let reach = CellReach::new(coord, p.h);
     let mut k = 0;
-    for_each_in(nb.fluid, &fluid_cells, |j| {
+    nb.fluid.for_each_point_in(&fluid_cells, |j| {
         let xj = x[j];
         if reach.holds(&xj) {
             let vj = v[j];
@@ -255,13 +240,13 @@ fn pack_forces(
         .boundary
         .iter()
         .zip(&boundary_cells)
-        .map(|(layer, cells)| count_in(layer.grid, cells))
+        .map(|(layer, cells)| layer.grid.count_points_in(cells))
         .sum();
     pk.boundary.start(n);
     let mut k = 0;
     for (layer, cells) in nb.boundary.iter().zip(&boundary_cells) {
         let at_rest = layer.v.is_empty();
-        for_each_in(layer.grid, cells, |b| {
+        layer.grid.for_each_point_in(cells, |b| {
             let xb = layer.x[b];
             if reach.holds(&xb) {
                 let vb = if at_rest {
@@ -452,7 +437,7 @@ pub(crate) fn boundary_reactions(
                     }
                 };
                 let mut f = Vector3::zeros();
-                for_each_in(fluid_grid, &block, |i| {
+                fluid_grid.for_each_point_in(&block, |i| {
                     if let Some(a) = boundary_pair_acceleration(
                         p,
                         &x[i],
