@@ -24,6 +24,46 @@ impl Aabb {
     }
 }
 
+/// The pressure solver of a [`Config`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Solver {
+    /// Weakly compressible SPH (Becker & Teschner 2007), the paper's solver: pressure from the
+    /// Tait equation of state, an explicit step bounded by the speed of sound.
+    #[default]
+    Wcsph,
+    /// Divergence-free SPH (Bender & Koschier 2015, 2017) in the split form of
+    /// [`crate::dfsph`]: pressure is solved for, so the step is bounded by the
+    /// flow's speed and by gravity, not by the speed of sound.
+    Dfsph(Dfsph),
+}
+
+/// The tolerances of the DFSPH solver ([`Solver::Dfsph`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Dfsph {
+    /// The velocity projection stops when the average density change its velocities would
+    /// make in a step, `|Dρ/Dt|·Δt/ρ0` over the particles it acts on, is at most this.
+    /// Default 10⁻⁴ (measured: 10⁻³ lets the hydrostatic column drift).
+    pub velocity_tolerance: f32,
+    /// The constant-density solve stops when the average compression predicted at the
+    /// step's end, `(ρ* − ρ0)⁺/ρ0` over the fluid, is at most this. Default 10⁻⁴.
+    pub density_tolerance: f32,
+    /// Most conjugate-gradient updates of each solve per step; a step that reaches it goes on
+    /// with the pressure it has (its [`crate::StepInfo`] shows the counts). Default 100.
+    pub max_iterations: u32,
+}
+
+impl Default for Dfsph {
+    fn default() -> Self {
+        Self {
+            velocity_tolerance: 1e-4,
+            density_tolerance: 1e-4,
+            max_iterations: 100,
+        }
+    }
+}
+
 /// Everything the fluid solver needs to know, in SI units. Build it with
 /// [`Config::new`] and adjust the public fields; [`crate::World::new`] validates it.
 ///
@@ -84,6 +124,8 @@ pub struct Config {
     /// `v/c` ≈ 10% with the default speed of sound; three times that means the model has
     /// broken down (too large a step, too small a `c`).
     pub max_density_error: f32,
+    /// The pressure solver. Default WCSPH, the paper's.
+    pub solver: Solver,
 }
 
 impl Config {
@@ -106,6 +148,7 @@ impl Config {
             fluid: Vec::new(),
             sort_interval: 1,
             max_density_error: 0.3,
+            solver: Solver::Wcsph,
         }
     }
 
@@ -220,6 +263,16 @@ impl Config {
             return Err(ConfigError::new("sort_interval", "must be at least 1"));
         }
         positive("max_density_error", self.max_density_error)?;
+        if let Solver::Dfsph(d) = &self.solver {
+            positive("solver.velocity_tolerance", d.velocity_tolerance)?;
+            positive("solver.density_tolerance", d.density_tolerance)?;
+            if d.max_iterations == 0 {
+                return Err(ConfigError::new(
+                    "solver.max_iterations",
+                    "must be at least 1",
+                ));
+            }
+        }
         Ok(())
     }
 }

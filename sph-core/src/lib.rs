@@ -13,6 +13,7 @@
 
 mod boundary;
 mod config;
+pub mod dfsph;
 mod error;
 pub mod grid;
 pub mod kernel;
@@ -22,7 +23,7 @@ pub mod wcsph;
 mod world;
 
 pub use boundary::{BodyId, Boundary, Layer, rest_distance, sample_box_surface};
-pub use config::{Aabb, Config};
+pub use config::{Aabb, Config, Dfsph, Solver};
 pub use error::{ConfigError, StepError};
 pub use grid::{CellBlock, Grid};
 pub use kernel::CubicSpline;

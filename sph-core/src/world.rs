@@ -1,10 +1,11 @@
 //! The fluid world: particles, boundary, and the step of Algorithm 1, lines 2–11.
 
 use crate::boundary::{BodyId, Boundary, BoundaryState, rest_distance, sample_box_surface};
+use crate::dfsph;
 use crate::grid::Grid;
 use crate::time_step::{cfl_time_step, cut_to_frame};
 use crate::wcsph::{self, BoundaryLayer, MIN_CHUNK, Neighbourhood, Params};
-use crate::{Config, ConfigError, CubicSpline, StepError};
+use crate::{Config, ConfigError, CubicSpline, Dfsph, Solver, StepError};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::time::{Duration, Instant};
@@ -49,6 +50,10 @@ pub struct StepInfo {
     pub v_max: f32,
     /// Largest density error `(ρ − ρ0)/ρ0` in the step.
     pub max_density_error: f32,
+    /// Conjugate-gradient updates of DFSPH's velocity projection (0 with WCSPH).
+    pub projection_iterations: u32,
+    /// Conjugate-gradient updates of DFSPH's constant-density solve (0 with WCSPH).
+    pub density_iterations: u32,
     /// Time in each phase.
     pub times: PhaseTimes,
 }
@@ -82,6 +87,8 @@ pub struct World {
     pressure_terms: Vec<f32>,
     boundary: Boundary,
     grid: Grid,
+    /// The DFSPH solver's per-particle arrays; empty with WCSPH.
+    solve: dfsph::Scratch,
     time: f64,
     steps: u64,
     frames: u64,
@@ -118,6 +125,10 @@ pub struct WorldState {
     speed_of_sound: f32,
     positions: Vec<Vector3<f32>>,
     velocities: Vec<Vector3<f32>>,
+    /// DFSPH's pressures (`p/ρ²`), where the next step's solve starts; empty with WCSPH,
+    /// whose pressures follow from the positions.
+    #[serde(default)]
+    pressures: Vec<f32>,
     boundary: BoundaryState,
     time: f64,
     steps: u64,
@@ -132,6 +143,10 @@ impl World {
             speed_of_sound: self.params.speed_of_sound,
             positions: self.positions.clone(),
             velocities: self.velocities.clone(),
+            pressures: match self.config.solver {
+                Solver::Wcsph => Vec::new(),
+                Solver::Dfsph(_) => self.pressure_terms.clone(),
+            },
             boundary: self.boundary.state(),
             time: self.time,
             steps: self.steps,
@@ -141,7 +156,14 @@ impl World {
 
     /// A world that continues from `state` exactly as the world it was taken from would.
     pub fn from_state(state: WorldState) -> Result<Self, ConfigError> {
-        if state.velocities.len() != state.positions.len() || !state.boundary.is_consistent() {
+        let pressures_fit = match state.config.solver {
+            Solver::Wcsph => state.pressures.is_empty(),
+            Solver::Dfsph(_) => state.pressures.len() == state.positions.len(),
+        };
+        if state.velocities.len() != state.positions.len()
+            || !pressures_fit
+            || !state.boundary.is_consistent()
+        {
             return Err(ConfigError::new(
                 "state",
                 "particle arrays of different lengths",
@@ -155,6 +177,9 @@ impl World {
             state.velocities,
             Some(state.boundary),
         )?;
+        if !state.pressures.is_empty() {
+            world.pressure_terms = state.pressures;
+        }
         world.time = state.time;
         world.steps = state.steps;
         world.frames = state.frames;
@@ -325,11 +350,15 @@ impl World {
             pressure_terms: vec![0.0; n],
             boundary,
             grid: Grid::new(h),
+            solve: dfsph::Scratch::default(),
             time: 0.0,
             steps: 0,
             frames: 0,
             failure: None,
         };
+        if matches!(world.config.solver, Solver::Dfsph(_)) {
+            world.solve.resize(n);
+        }
         world.sort_and_rebuild(resort);
         Ok(world)
     }
@@ -411,6 +440,9 @@ impl World {
         retain(&mut self.accelerations, &keep);
         retain(&mut self.densities, &keep);
         retain(&mut self.pressure_terms, &keep);
+        if matches!(self.config.solver, Solver::Dfsph(_)) {
+            self.solve.resize(self.positions.len());
+        }
         self.sort_and_rebuild(true);
         Ok(removed)
     }
@@ -447,14 +479,23 @@ impl World {
         &self.densities
     }
 
-    /// Fluid pressures of the last step (Pa): the equation of state of
+    /// Fluid pressures of the last step (Pa). With WCSPH the equation of state of
     /// [`World::densities`], evaluated here rather than stored (4 bytes a particle), the same
-    /// values the step used.
+    /// values the step used; with DFSPH the velocity projection's pressure, which is what
+    /// holds the fluid up (the density solve's only corrects the drift of a step).
     pub fn pressures(&self) -> impl ExactSizeIterator<Item = f32> + '_ {
         let (rho0, b) = (self.params.rest_density, self.params.stiffness);
+        let dfsph = matches!(self.config.solver, Solver::Dfsph(_));
         self.densities
             .iter()
-            .map(move |&d| wcsph::tait_pressure(d, rho0, b))
+            .zip(&self.pressure_terms)
+            .map(move |(&d, &k)| {
+                if dfsph {
+                    k * d * d
+                } else {
+                    wcsph::tait_pressure(d, rho0, b)
+                }
+            })
     }
 
     /// Mass of one fluid particle, `ρ0·(2r)³` (kg).
@@ -533,6 +574,19 @@ impl World {
         let t0 = Instant::now();
         self.refresh_boundary();
         times.neighbours = t0.elapsed();
+        let info = match self.config.solver {
+            Solver::Wcsph => self.wcsph_step(&mut times)?,
+            Solver::Dfsph(settings) => self.dfsph_step(settings, &mut times)?,
+        };
+        let t3 = Instant::now();
+        let resort = self.steps.is_multiple_of(self.config.sort_interval as u64);
+        self.sort_and_rebuild(resort);
+        times.neighbours += t3.elapsed();
+        Ok(StepInfo { times, ..info })
+    }
+
+    /// The WCSPH step: density and pressure, accelerations, CFL step, symplectic Euler.
+    fn wcsph_step(&mut self, times: &mut PhaseTimes) -> Result<StepInfo, StepError> {
         let t0 = Instant::now();
         let nb = neighbourhood(&self.grid, &self.boundary);
         wcsph::density_pressure(
@@ -542,27 +596,7 @@ impl World {
             &mut self.densities,
             &mut self.pressure_terms,
         );
-        let rho0 = self.params.rest_density;
-        if let Some(i) = first_non_finite(&self.densities) {
-            return Err(self.non_finite(i, "density"));
-        }
-        let (max_err, worst) = self
-            .densities
-            .par_iter()
-            .enumerate()
-            .with_min_len(MIN_CHUNK)
-            .map(|(i, &d)| (d, i))
-            .reduce(|| (f32::MIN, 0), max_by_value);
-        let max_density_error = (max_err - rho0) / rho0;
-        if max_density_error > self.config.max_density_error {
-            return Err(StepError::DensityError {
-                step: self.steps,
-                time: self.time,
-                particle: worst,
-                error_percent: 100.0 * max_density_error,
-                bound_percent: 100.0 * self.config.max_density_error,
-            });
-        }
+        let max_density_error = self.check_densities()?;
         let t1 = Instant::now();
         times.density = t1 - t0;
 
@@ -598,22 +632,199 @@ impl World {
         // A moving body's particles must not cross more of the fluid in a step than a fluid
         // particle may: their speed enters the CFL condition too.
         let v_max = v_fluid_max.max(self.boundary.max_movable_speed());
-        let dt = cfl_time_step(
+        let (dt, ends_frame) = self.step_size(self.params.speed_of_sound, v_max, a_max);
+        self.integrate(dt, ends_frame, false)?;
+        times.integration = t2.elapsed();
+        Ok(StepInfo {
+            dt,
+            ends_frame,
+            v_max,
+            max_density_error,
+            projection_iterations: 0,
+            density_iterations: 0,
+            times: PhaseTimes::default(),
+        })
+    }
+
+    /// The DFSPH step in the split form of [`crate::dfsph`]: density, the solver's geometry
+    /// and the neighbour lists at the current positions; the step size; gravity, viscosity
+    /// and the last step's pressure (the warm start, on the projection's particles only) in
+    /// WCSPH's force pass; the velocity projection; the density solve; the body reactions;
+    /// then the positions with the final velocities, of which the density solve's share is
+    /// kept only in part.
+    fn dfsph_step(
+        &mut self,
+        settings: Dfsph,
+        times: &mut PhaseTimes,
+    ) -> Result<StepInfo, StepError> {
+        let t0 = Instant::now();
+        let p = &self.params;
+        let nb = neighbourhood(&self.grid, &self.boundary);
+        dfsph::density_geometry(
+            p,
+            &nb,
+            &self.positions,
+            &mut self.densities,
+            &mut self.solve,
+        );
+        let max_density_error = self.check_densities()?;
+        let t1 = Instant::now();
+        times.density = t1 - t0;
+
+        // Incompressible: the step is bounded by the flow's speed, by gravity's acceleration
+        // (Ihmsen et al. 2010's conditions without the speed of sound) and by the measured
+        // bound of the split solve.
+        let v_max = max_speed(&self.velocities).max(self.boundary.max_movable_speed());
+        let g = self.params.gravity.norm();
+        let (dt, ends_frame) = self.step_size(0.0, v_max, g);
+        let p = &self.params;
+        let solve = &mut self.solve;
+        let (x, v) = (&self.positions, &mut self.velocities);
+        solve.start_velocity.copy_from_slice(v);
+        let geometry = &solve.geometry;
+        self.pressure_terms
+            .par_iter_mut()
+            .zip(geometry.par_iter())
+            .with_min_len(MIN_CHUNK)
+            .for_each(|(k, geo)| {
+                if !geo.interior {
+                    *k = 0.0;
+                }
+            });
+        wcsph::accelerations(
+            p,
+            &nb,
+            x,
+            v,
+            &self.densities,
+            &self.pressure_terms,
+            &mut self.accelerations,
+        );
+        v.par_iter_mut()
+            .zip(self.accelerations.par_iter())
+            .with_min_len(MIN_CHUNK)
+            .for_each(|(v, a)| *v += a * dt);
+        let mut fields = dfsph::Fields {
+            density: &self.densities,
+            v,
+            dv: &mut self.accelerations,
+        };
+        let projection_iterations = dfsph::solve(
+            p,
+            &mut fields,
+            Some(&mut self.pressure_terms),
+            solve,
+            dfsph::Constraint::Divergence,
+            dt,
+            settings.velocity_tolerance,
+            1,
+            settings.max_iterations,
+        );
+        solve.projected.copy_from_slice(fields.v);
+        let density_iterations = dfsph::solve(
+            p,
+            &mut fields,
+            None,
+            solve,
+            dfsph::Constraint::Density,
+            dt,
+            settings.density_tolerance,
+            0,
+            settings.max_iterations,
+        );
+        if self.boundary.has_movable() {
+            // The bodies feel the pressure the fluid keeps, and the wall friction at the
+            // step's start velocities, which the force pass gave the fluid.
+            let (pressure, start_velocity) = solve.body_pressure(&self.pressure_terms);
+            let (grid, bx, bv, bvol, forces) =
+                self.boundary.layer_mut(Boundary::MOVING).reaction_parts();
+            wcsph::boundary_reactions(
+                p,
+                grid,
+                &self.grid,
+                x,
+                start_velocity,
+                &self.densities,
+                pressure,
+                bx,
+                bv,
+                bvol,
+                forces,
+            );
+        }
+        let t2 = Instant::now();
+        times.forces = t2 - t1;
+        self.integrate(dt, ends_frame, true)?;
+        times.integration = t2.elapsed();
+        Ok(StepInfo {
+            dt,
+            ends_frame,
+            v_max,
+            max_density_error,
+            projection_iterations,
+            density_iterations,
+            times: PhaseTimes::default(),
+        })
+    }
+
+    /// Fails the step if a density is not finite or exceeds the configured bound; returns the
+    /// largest density error.
+    fn check_densities(&self) -> Result<f32, StepError> {
+        let rho0 = self.params.rest_density;
+        if let Some(i) = first_non_finite(&self.densities) {
+            return Err(self.non_finite(i, "density"));
+        }
+        let (max_err, worst) = self
+            .densities
+            .par_iter()
+            .enumerate()
+            .with_min_len(MIN_CHUNK)
+            .map(|(i, &d)| (d, i))
+            .reduce(|| (f32::MIN, 0), max_by_value);
+        let max_density_error = (max_err - rho0) / rho0;
+        if max_density_error > self.config.max_density_error {
+            return Err(StepError::DensityError {
+                step: self.steps,
+                time: self.time,
+                particle: worst,
+                error_percent: 100.0 * max_density_error,
+                bound_percent: 100.0 * self.config.max_density_error,
+            });
+        }
+        Ok(max_density_error)
+    }
+
+    /// The CFL step for signal speed `c + v_max` and acceleration `a_max`, with DFSPH's
+    /// bound `Δt ≤ λ·√(d/|g|)` ([`crate::dfsph`]), cut to the next frame time.
+    fn step_size(&self, c: f32, v_max: f32, a_max: f32) -> (f32, bool) {
+        let mut dt = cfl_time_step(
             self.config.cfl,
             self.diameter,
-            self.params.speed_of_sound,
+            c,
             v_max,
             a_max,
             self.config.dt_min,
             self.config.dt_max,
         );
-        let (dt, ends_frame) = match self.config.frame_interval {
+        let g = self.params.gravity.norm();
+        if matches!(self.config.solver, Solver::Dfsph(_)) && g > 0.0 {
+            let bound = dfsph::STEP_BOUND * (self.diameter / g).sqrt();
+            dt = dt.min(bound.max(self.config.dt_min));
+        }
+        match self.config.frame_interval {
             Some(interval) => cut_to_frame(self.time, dt, (self.frames + 1) as f64 * interval),
             None => (dt, false),
-        };
-        // Symplectic Euler and the checks of its result in one pass: the first particle
-        // (lowest index) with a non-finite velocity, with a non-finite position, and outside
-        // the domain and its wall layer.
+        }
+    }
+
+    /// Moves the particles and advances the clock. WCSPH's symplectic Euler updates the
+    /// velocity from the acceleration first. DFSPH's velocities are final already
+    /// (`solved`): the positions move with them, then only [`dfsph::DRIFT_KEPT`] of the
+    /// density solve's change stays in them, and the reported acceleration becomes the
+    /// step's whole change of velocity over `dt`. Checks the result in the same pass: the
+    /// first particle (lowest index) with a non-finite velocity, with a non-finite position,
+    /// and outside the domain and its wall layer.
+    fn integrate(&mut self, dt: f32, ends_frame: bool, solved: bool) -> Result<(), StepError> {
         let margin = self.escape_margin;
         let (lo, hi) = (
             self.domain_min.add_scalar(-margin),
@@ -624,18 +835,25 @@ impl World {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
         };
+        let (start, projected) = (&self.solve.start_velocity, &self.solve.projected);
         let (bad_v, bad_x, outside) = self
             .velocities
             .par_iter_mut()
             .zip(self.positions.par_iter_mut())
-            .zip(self.accelerations.par_iter())
+            .zip(self.accelerations.par_iter_mut())
             .enumerate()
             .with_min_len(MIN_CHUNK)
             .fold(
                 || (None, None, None),
                 |(bv, bx, out), (i, ((v, x), a))| {
-                    *v += a * dt;
-                    *x += *v * dt;
+                    if solved {
+                        *x += *v * dt;
+                        *v = projected[i] + (*v - projected[i]) * dfsph::DRIFT_KEPT;
+                        *a = (*v - start[i]) / dt;
+                    } else {
+                        *v += *a * dt;
+                        *x += *v * dt;
+                    }
                     let leaves = (0..3).any(|a| x[a] < lo[a] || x[a] > hi[a]);
                     (
                         first(bv, (!finite(v)).then_some(i)),
@@ -670,19 +888,7 @@ impl World {
         } else {
             self.time += dt as f64;
         }
-        let t3 = Instant::now();
-        times.integration = t3 - t2;
-
-        let resort = self.steps.is_multiple_of(self.config.sort_interval as u64);
-        self.sort_and_rebuild(resort);
-        times.neighbours += t3.elapsed();
-        Ok(StepInfo {
-            dt,
-            ends_frame,
-            v_max,
-            max_density_error,
-            times,
-        })
+        Ok(())
     }
 
     fn non_finite(&self, particle: usize, quantity: &'static str) -> StepError {
@@ -748,6 +954,15 @@ fn neighbourhood<'a>(grid: &'a Grid, boundary: &'a Boundary) -> Neighbourhood<'a
         fluid: grid,
         boundary: [layer(Boundary::STATIC), layer(Boundary::MOVING)],
     }
+}
+
+/// The largest speed among `v`.
+fn max_speed(v: &[Vector3<f32>]) -> f32 {
+    v.par_iter()
+        .with_min_len(MIN_CHUNK)
+        .map(|v| v.norm_squared())
+        .reduce(|| 0.0, f32::max)
+        .sqrt()
 }
 
 fn max_by_value(a: (f32, usize), b: (f32, usize)) -> (f32, usize) {
@@ -926,6 +1141,109 @@ mod tests {
                     .points_in(c)
                     .map(|j| order.iter().position(|&o| o as usize == j).unwrap())
                     .collect::<Vec<_>>()
+            );
+        }
+    }
+
+    /// The boundary particles of both layers as (position, velocity, volume), in `f64`.
+    fn boundary_points(w: &World) -> Vec<(Vector3<f64>, Vector3<f64>, f64)> {
+        let layers = w.boundary.layers();
+        (0..2)
+            .flat_map(|l| {
+                let layer = &layers[l];
+                (0..layer.len()).map(move |b| {
+                    let v = layer.velocities().get(b).copied().unwrap_or_default();
+                    (
+                        layer.positions()[b].cast(),
+                        v.cast(),
+                        layer.volumes()[b] as f64,
+                    )
+                })
+            })
+            .collect()
+    }
+
+    /// DFSPH's density, and its rate of density change through the neighbour lists, against
+    /// the brute-force density sum and its central difference in time along the velocities
+    /// (fluid and body): the rate is the derivative the solves assume.
+    #[test]
+    fn dfsph_density_rate_is_the_derivative_of_the_density() {
+        let w = disordered_world();
+        let n = w.positions.len();
+        let nb = neighbourhood(&w.grid, &w.boundary);
+        let mut rho = vec![0.0; n];
+        let mut s = dfsph::Scratch::default();
+        s.resize(n);
+        dfsph::density_geometry(&w.params, &nb, &w.positions, &mut rho, &mut s);
+        let mut rate = vec![0.0; n];
+        dfsph::for_tests::density_rate(&w.params, &s, &w.velocities, &mut rate);
+        let p = &w.params;
+        let boundary = boundary_points(&w);
+        let density_at = |i: usize, t: f64| {
+            let xi = w.positions[i].cast::<f64>() + w.velocities[i].cast::<f64>() * t;
+            let mut d = 0.0;
+            for j in 0..n {
+                let xj = w.positions[j].cast::<f64>() + w.velocities[j].cast::<f64>() * t;
+                d += p.mass as f64 * p.kernel.w((xi - xj).norm() as f32) as f64;
+            }
+            for (xb, vb, vol) in &boundary {
+                let xb = xb + vb * t;
+                d += p.rest_density as f64 * vol * p.kernel.w((xi - xb).norm() as f32) as f64;
+            }
+            d
+        };
+        let eps = 1e-3;
+        let mut worst = 0.0_f64;
+        for i in (0..n).step_by(7) {
+            let fd = (density_at(i, eps) - density_at(i, -eps)) / (2.0 * eps);
+            worst = worst.max((rate[i] as f64 - fd).abs() / (1.0 + fd.abs()));
+            let exact = density_at(i, 0.0);
+            assert!(
+                (rho[i] as f64 - exact).abs() < 1e-4 * exact,
+                "density {} against {exact}",
+                rho[i]
+            );
+        }
+        // The central difference's own error is O(ε²·v²/h²) ≈ 1e-4 relative here.
+        assert!(worst < 1e-2, "rate off by {worst}");
+    }
+
+    /// DFSPH's pressure velocity change through the neighbour lists against the brute-force
+    /// sum of its formula over every pair, fluid and boundary.
+    #[test]
+    fn dfsph_pressure_velocity_matches_brute_force() {
+        let w = disordered_world();
+        let n = w.positions.len();
+        let nb = neighbourhood(&w.grid, &w.boundary);
+        let mut rho = vec![0.0; n];
+        let mut s = dfsph::Scratch::default();
+        s.resize(n);
+        dfsph::density_geometry(&w.params, &nb, &w.positions, &mut rho, &mut s);
+        let k: Vec<f32> = (0..n).map(|i| 1e-3 * ((i * 7919) % 13) as f32).collect();
+        let mut dv = vec![Vector3::zeros(); n];
+        let dt = 0.002;
+        dfsph::for_tests::pressure_velocity(&w.params, &s, &k, dt, &mut dv);
+        let p = &w.params;
+        let boundary = boundary_points(&w);
+        for i in 0..n {
+            let xi = w.positions[i].cast::<f64>();
+            let mut a = Vector3::<f64>::zeros();
+            for j in 0..n {
+                let xij = w.positions[i] - w.positions[j];
+                let g = p.kernel.grad(&xij, xij.norm()).cast::<f64>();
+                a -= g * (p.mass as f64 * (k[i] + k[j]) as f64);
+            }
+            for (xb, _, vol) in &boundary {
+                let xib = (xi - xb).cast::<f32>();
+                let g = p.kernel.grad(&xib, xib.norm()).cast::<f64>();
+                a -= g * (p.rest_density as f64 * vol * k[i] as f64);
+            }
+            let expect = a * dt as f64;
+            let err = (dv[i].cast::<f64>() - expect).norm();
+            assert!(
+                err < 1e-4 * expect.norm().max(1e-6),
+                "dv[{i}] {:?} against {expect:?}",
+                dv[i]
             );
         }
     }

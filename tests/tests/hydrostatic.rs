@@ -1,11 +1,21 @@
 //! A water column at rest: after settling, pressure grows with depth as `ρ0·g·depth`, the
-//! density error stays within the weakly compressible model's few percent, and no particle
-//! leaves.
+//! density error stays within the weakly compressible model's few percent (DFSPH's within a
+//! tenth of that), and no particle leaves. Both solvers.
 
-use sph_core::{Aabb, Config, World};
+use sph_core::{Aabb, Config, Solver, World};
 
 #[test]
-fn column_at_rest_is_hydrostatic() {
+fn column_at_rest_is_hydrostatic_wcsph() {
+    column_at_rest(Solver::Wcsph, 0.02);
+}
+
+/// DFSPH's steps here are 2.8 ms, fifteen times WCSPH's.
+#[test]
+fn column_at_rest_is_hydrostatic_dfsph() {
+    column_at_rest(Solver::Dfsph(Default::default()), 0.002);
+}
+
+fn column_at_rest(solver: Solver, density_bound: f32) {
     let r = 0.005_f32;
     let (width, height) = (0.1_f32, 0.3_f32);
     let g = 9.81_f32;
@@ -16,6 +26,7 @@ fn column_at_rest_is_hydrostatic() {
     // Extra viscosity damps the start-up sloshing; it does no work once the column is still.
     config.viscosity = 0.1;
     config.frame_interval = Some(0.05);
+    config.solver = solver;
     let mut world = World::new(config).expect("valid scene");
     let n = world.positions().len();
     let rho0 = 1000.0_f32;
@@ -76,7 +87,7 @@ fn column_at_rest_is_hydrostatic() {
         .fold(f32::MIN, f32::max);
     println!("max density error {:.2}%", 100.0 * max_compression);
     assert!(
-        max_compression < 0.02,
+        max_compression < density_bound,
         "density error {:.2}%",
         100.0 * max_compression
     );

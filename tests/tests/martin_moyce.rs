@@ -11,7 +11,7 @@
 //! stands in for the experiment's no-slip floor; with free-slip walls the simulated front
 //! runs 10–19% ahead of the measurements.
 
-use sph_core::{Aabb, Config, World};
+use sph_core::{Aabb, Config, Solver, World};
 
 /// (T, Z) from Martin & Moyce 1952, Tables 2 and 6 (`n² = 2`, `a` = 2.25 in).
 const MARTIN_MOYCE: [(f64, f64); 15] = [
@@ -33,7 +33,16 @@ const MARTIN_MOYCE: [(f64, f64); 15] = [
 ];
 
 #[test]
-fn surge_front_follows_martin_and_moyce() {
+fn surge_front_follows_martin_and_moyce_wcsph() {
+    surge_front(Solver::Wcsph);
+}
+
+#[test]
+fn surge_front_follows_martin_and_moyce_dfsph() {
+    surge_front(Solver::Dfsph(Default::default()));
+}
+
+fn surge_front(solver: Solver) {
     let a = 0.1_f32;
     let g = 9.81_f32;
     let r = a / 40.0;
@@ -45,6 +54,7 @@ fn surge_front_follows_martin_and_moyce() {
     let time_scale = (2.0 * g as f64 / a as f64).sqrt();
     let t_end = MARTIN_MOYCE.last().unwrap().0 / time_scale;
     config.frame_interval = Some(t_end / 200.0);
+    config.solver = solver;
     let mut world = World::new(config).expect("valid scene");
 
     let front =

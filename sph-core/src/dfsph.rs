@@ -1,0 +1,511 @@
+//! Divergence-free SPH (Bender & Koschier 2015, "Divergence-free smoothed particle
+//! hydrodynamics", SCA; 2017, "Divergence-free SPH for incompressible and viscous fluids",
+//! IEEE TVCG 23(3)), the second pressure solver of [`crate::Solver`], in a split form.
+//! Pressure is not an equation of state but the solution of two constraints per step:
+//!
+//! 1. the *velocity projection* makes the velocity field after gravity and viscosity
+//!    divergence-free, `Dρ_i/Dt = 0` (2017, §4.2, Algorithm 2), on the particles inside the
+//!    fluid;
+//! 2. the *constant-density solve* then removes the compression that remains, so that the
+//!    density predicted at the step's end is the rest density, `(ρ*_i − ρ0)⁺ = 0` (2017,
+//!    §4.3, Algorithm 3).
+//!
+//! Notation, in `sph-core`'s units. A pressure is carried as `k_i = p_i/ρ_i²`. The velocity
+//! change of pressures `k` over a step `Δt` is (2017, eq. 9, with Akinci 2012's boundary
+//! term, which mirrors a particle's own pressure into the wall)
+//!
+//! `Δv_i = −Δt (Σ_j m (k_i + k_j) ∇W_ij + Σ_b Ψ_b k_i ∇W_ib) = −Δt (k_i S_i + m Σ_j k_j ∇W_ij)`
+//!
+//! with `S_i = Σ_j m ∇W_ij + Σ_b Ψ_b ∇W_ib`, constant while the positions are. The rate of
+//! density change is `Dρ_i/Dt = Σ_j m v_ij·∇W_ij + Σ_b Ψ_b v_ib·∇W_ib` (2017, eq. 10). The map
+//! `A` from pressures to `−Δt·D(Δρ_i)/Dt` of their velocity changes is the discrete
+//! divergence of the discrete pressure gradient: symmetric positive semi-definite, with
+//! diagonal `D_i = |S_i|² + Σ_j |m ∇W_ij|²` (the papers' `ρ_i/α_i`, eqs. 11–12). Both solves
+//! find their pressures by conjugate gradients preconditioned with `D`.
+//!
+//! Choices the papers leave open (**[choice]**, each measured against the hydrostatic
+//! column, the Martin–Moyce surge front and the tank's weight of `tests/`; README, DFSPH):
+//! - *Split solve.* The paper's order (divergence solve on the step's start velocities, then
+//!   the density solve) left a tall column at rest moving and compressed at steps of
+//!   3–4.5 ms, also in a plain textbook implementation. Here the projection acts on the
+//!   velocities *after* gravity and viscosity, warm-started with the last step's pressure
+//!   (applied in the same pass as the viscosity), and the density solve starts from zero.
+//! - *Conjugate gradients*, not the papers' Jacobi updates: Jacobi's iterations grow with the
+//!   square of a column's height, CG's with its height. Each solve is a projected CG: a
+//!   particle whose pressure ends negative leaves the active set at pressure 0 and the solve
+//!   restarts on the rest, at most [`ROUNDS`] times, so fluid never pulls at a free surface.
+//! - *Which particles the projection acts on:* those with at least [`MIN_NEIGHBOURS`]
+//!   neighbours (fluid and boundary, themselves included; SPlisHSPlasH uses the same count)
+//!   and a density of at least [`ACTIVE_DENSITY`]`·ρ0`. At a free surface and in spray the
+//!   velocity field diverges legitimately; without the density gate the Martin–Moyce front
+//!   ran 17% ahead of the measurements (9.1% with it, WCSPH 8.8%). The warm start is zeroed
+//!   on the particles outside that set, or stale pressure carries the front ahead (15%).
+//! - *Half the drift correction is kept* ([`DRIFT_KEPT`]). The positions move with the
+//!   density solve's whole velocity change, but only half of it stays in the velocities.
+//!   Kept whole, the correction adds energy at long steps; dropped (a pure position
+//!   correction), the density solve no longer converges at 3–4.5 ms, because the kept
+//!   expansion is what warm-starts it.
+//! - *Step bound* `Δt ≤` [`STEP_BOUND`]`·√(d/|g|)` besides the CFL condition without the
+//!   speed of sound: the column passes every check at 2.78 ms (`d` = 1 cm) and at 4.17 ms
+//!   (`d` = 2.5 cm), and fails at 3.33 ms and 5.0 ms; 0.09 lies between at both spacings.
+//! - Viscosity and wall friction are WCSPH's own (the same force pass), with the same `ν`.
+//!
+//! Each step builds per-particle lists of fluid neighbours with their `∇W_ij`, so the
+//! solves' two gathers per iteration read one index and one stored gradient per neighbour
+//! rather than searching the grid. Every pass gathers, like WCSPH's: results do not depend
+//! on the number of threads, and the solvers' sums are added per fixed chunk, in chunk order.
+
+use crate::wcsph::{MIN_CHUNK, Neighbourhood, Params};
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+/// Particles per rayon task and per neighbour list.
+const CHUNK: usize = 512;
+
+/// Neighbours (the particle itself and boundary particles included) below which a particle
+/// counts as at the free surface and the velocity projection leaves it alone.
+pub(crate) const MIN_NEIGHBOURS: u32 = 20;
+
+/// Density, as a fraction of `ρ0`, below which the velocity projection leaves a particle
+/// alone.
+pub(crate) const ACTIVE_DENSITY: f32 = 0.99;
+
+/// The share of the density solve's velocity change that stays in the velocities.
+pub(crate) const DRIFT_KEPT: f32 = 0.5;
+
+/// `λ` of the step bound `Δt ≤ λ·√(d/|g|)`.
+pub(crate) const STEP_BOUND: f32 = 0.09;
+
+/// Restarts of a projected CG solve when particles leave its active set.
+const ROUNDS: usize = 4;
+
+/// What the density pass leaves for the rest of a step: constant while the positions are.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Geometry {
+    /// `S_i = Σ_j m ∇W_ij + Σ_b Ψ_b ∇W_ib`.
+    pub grad_sum: Vector3<f32>,
+    /// `1/D_i`; 0 for a particle without neighbours.
+    pub factor: f32,
+    /// `Σ_b Ψ_b v_b·∇W_ib` over the moving boundary particles.
+    pub body_flux: f32,
+    /// Whether the velocity projection acts on the particle.
+    pub interior: bool,
+}
+
+/// One chunk's neighbour lists: the fluid neighbours `j ≠ i` of each of its particles
+/// within the support, and `∇W_ij`.
+#[derive(Clone, Debug, Default)]
+struct ChunkList {
+    /// Where each particle's neighbours begin in `j`; one more entry than particles.
+    start: Vec<u32>,
+    j: Vec<u32>,
+    grad: Vec<[f32; 3]>,
+}
+
+/// The solver's per-particle arrays, kept between steps so that a step allocates nothing
+/// once the lists have grown to the fluid's neighbour count.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Scratch {
+    pub geometry: Vec<Geometry>,
+    /// CG's search direction.
+    direction: Vec<f32>,
+    /// CG's `A d`, or a rate of density change.
+    product: Vec<f32>,
+    /// CG's residual; after the solves the pressure the bodies feel.
+    residual: Vec<f32>,
+    /// Whether a particle takes part in the solve under way.
+    active: Vec<bool>,
+    /// The density solve's pressure.
+    drift: Vec<f32>,
+    /// Velocities at the step's start, for the reported acceleration and the wall friction.
+    pub start_velocity: Vec<Vector3<f32>>,
+    /// Velocities after the projection.
+    pub projected: Vec<Vector3<f32>>,
+    lists: Vec<ChunkList>,
+}
+
+impl Scratch {
+    /// Sizes the arrays for `n` fluid particles.
+    pub fn resize(&mut self, n: usize) {
+        self.geometry.resize(n, Geometry::default());
+        self.direction.resize(n, 0.0);
+        self.product.resize(n, 0.0);
+        self.residual.resize(n, 0.0);
+        self.active.resize(n, false);
+        self.drift.resize(n, 0.0);
+        self.start_velocity.resize(n, Vector3::zeros());
+        self.projected.resize(n, Vector3::zeros());
+        self.lists
+            .resize_with(n.div_ceil(CHUNK), ChunkList::default);
+    }
+
+    /// The pressure `k` the bodies feel over the step, the projection's total `pressure`
+    /// plus the kept share of the density solve's, and the step's start velocities, at
+    /// which the force pass applied the wall friction.
+    pub fn body_pressure(&mut self, pressure: &[f32]) -> (&[f32], &[Vector3<f32>]) {
+        self.residual
+            .par_iter_mut()
+            .zip(pressure.par_iter().zip(self.drift.par_iter()))
+            .with_min_len(MIN_CHUNK)
+            .for_each(|(out, (k, d))| *out = k + DRIFT_KEPT * d);
+        (&self.residual, &self.start_velocity)
+    }
+}
+
+/// Density by summation (WCSPH's, the paper's eq. 5 with Akinci's boundary term), the
+/// geometry of the step (`S_i`, `1/D_i`, the moving bodies' flux, the projection's set) and
+/// the neighbour lists, in one pass over the grid.
+pub(crate) fn density_geometry(
+    p: &Params,
+    nb: &Neighbourhood,
+    x: &[Vector3<f32>],
+    density: &mut [f32],
+    s: &mut Scratch,
+) {
+    let m = p.mass;
+    let min_density = ACTIVE_DENSITY * p.rest_density;
+    density
+        .par_chunks_mut(CHUNK)
+        .zip(s.geometry.par_chunks_mut(CHUNK))
+        .zip(s.lists.par_iter_mut())
+        .enumerate()
+        .for_each(|(chunk, ((rho, geo), list))| {
+            list.start.clear();
+            list.j.clear();
+            list.grad.clear();
+            list.start.push(0);
+            let mut cells = nb.fluid.walk_cells();
+            let mut cached = None;
+            for (k, (rho, geo)) in rho.iter_mut().zip(geo.iter_mut()).enumerate() {
+                let i = chunk * CHUNK + k;
+                let cell = cells.cell_of(i);
+                let (fluid_block, boundary_blocks) = match &cached {
+                    Some((c, blocks)) if *c == cell => blocks,
+                    _ => {
+                        let coord = nb.fluid.coord(cell);
+                        let blocks = (
+                            nb.fluid.cells_around(coord),
+                            nb.boundary.each_ref().map(|l| l.grid.cells_around(coord)),
+                        );
+                        &cached.insert((cell, blocks)).1
+                    }
+                };
+                let xi = x[i];
+                let (mut w, mut sf, mut sq, mut count) = (0.0_f32, Vector3::zeros(), 0.0, 0);
+                nb.fluid.for_each_point_in(fluid_block, |j| {
+                    let d = xi - x[j];
+                    let r2 = d.norm_squared();
+                    if r2 >= p.h2 {
+                        return;
+                    }
+                    let r = r2.sqrt();
+                    count += 1;
+                    w += p.kernel.w(r);
+                    if j != i {
+                        let g = d * p.kernel.grad_over_r(r);
+                        sf += g;
+                        sq += g.norm_squared();
+                        list.j.push(j as u32);
+                        list.grad.push([g.x, g.y, g.z]);
+                    }
+                });
+                let (mut wb, mut sb, mut flux) = (0.0_f32, Vector3::zeros(), 0.0_f32);
+                for (layer, block) in nb.boundary.iter().zip(boundary_blocks) {
+                    let moving = !layer.v.is_empty();
+                    layer.grid.for_each_point_in(block, |b| {
+                        let d = xi - layer.x[b];
+                        let r2 = d.norm_squared();
+                        if r2 >= p.h2 {
+                            return;
+                        }
+                        let r = r2.sqrt();
+                        let psi = p.rest_density * layer.volume[b];
+                        count += 1;
+                        wb += psi * p.kernel.w(r);
+                        let g = d * (psi * p.kernel.grad_over_r(r));
+                        sb += g;
+                        if moving {
+                            flux += layer.v[b].dot(&g);
+                        }
+                    });
+                }
+                list.start.push(list.j.len() as u32);
+                let grad_sum = sf * m + sb;
+                let d = grad_sum.norm_squared() + m * m * sq;
+                *rho = m * w + wb;
+                *geo = Geometry {
+                    grad_sum,
+                    factor: if d > 0.0 { 1.0 / d } else { 0.0 },
+                    body_flux: flux,
+                    interior: count >= MIN_NEIGHBOURS && *rho >= min_density,
+                };
+            }
+        });
+}
+
+/// The rate of density change of the velocity field `v`,
+/// `Dρ_i/Dt = v_i·S_i − m Σ_j v_j·∇W_ij − [Σ_b Ψ_b v_b·∇W_ib]` (2017, eq. 10), the bracket
+/// with `bodies`: the velocity changes of a solve leave the bodies' own motion out.
+fn density_rate(s_lists: &Lists, v: &[Vector3<f32>], bodies: bool, rate: &mut [f32]) {
+    let Lists { p, geometry, lists } = s_lists;
+    let m = p.mass;
+    rate.par_chunks_mut(CHUNK)
+        .zip(lists.par_iter())
+        .enumerate()
+        .for_each(|(chunk, (rate, list))| {
+            for (k, r) in rate.iter_mut().enumerate() {
+                let i = chunk * CHUNK + k;
+                let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
+                let mut acc = 0.0_f32;
+                for (&j, g) in list.j[a..b].iter().zip(&list.grad[a..b]) {
+                    let vj = v[j as usize];
+                    acc += vj.x * g[0] + vj.y * g[1] + vj.z * g[2];
+                }
+                let geo = &geometry[i];
+                let flux = if bodies { geo.body_flux } else { 0.0 };
+                *r = v[i].dot(&geo.grad_sum) - m * acc - flux;
+            }
+        });
+}
+
+/// The velocity change of the pressures `k`, `Δv_i = −Δt (k_i S_i + m Σ_j k_j ∇W_ij)`
+/// (2017, eq. 9 with Akinci's boundary term), written to `dv`.
+fn pressure_velocity(s_lists: &Lists, kappa: &[f32], dt: f32, dv: &mut [Vector3<f32>]) {
+    let Lists { p, geometry, lists } = s_lists;
+    let m = p.mass;
+    dv.par_chunks_mut(CHUNK)
+        .zip(lists.par_iter())
+        .enumerate()
+        .for_each(|(chunk, (dv, list))| {
+            for (k, d) in dv.iter_mut().enumerate() {
+                let i = chunk * CHUNK + k;
+                let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
+                let mut acc = [0.0_f32; 3];
+                for (&j, g) in list.j[a..b].iter().zip(&list.grad[a..b]) {
+                    let kj = kappa[j as usize];
+                    acc[0] += kj * g[0];
+                    acc[1] += kj * g[1];
+                    acc[2] += kj * g[2];
+                }
+                let sum = Vector3::new(acc[0], acc[1], acc[2]);
+                *d = -(geometry[i].grad_sum * kappa[i] + sum * m) * dt;
+            }
+        });
+}
+
+/// What the gathers of a solve read: constant over the solves of a step.
+struct Lists<'a> {
+    p: &'a Params,
+    geometry: &'a [Geometry],
+    lists: &'a [ChunkList],
+}
+
+/// `Σ_i f(i)` over the fluid, added per fixed chunk in chunk order: the same total whatever
+/// the threads.
+fn sum_over(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    let parts: Vec<f64> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| (c * CHUNK..((c + 1) * CHUNK).min(n)).map(&f).sum())
+        .collect();
+    parts.into_iter().sum()
+}
+
+/// Which constraint a solve enforces.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Constraint {
+    /// `Dρ_i/Dt = 0` on the interior particles (the velocity projection).
+    Divergence,
+    /// `(ρ*_i − ρ0)⁺ = 0` wherever the fluid would be compressed (the density solve).
+    Density,
+}
+
+/// The fields a solve reads and changes.
+pub(crate) struct Fields<'a> {
+    pub density: &'a [f32],
+    pub v: &'a mut [Vector3<f32>],
+    /// Scratch for velocity changes.
+    pub dv: &'a mut [Vector3<f32>],
+}
+
+/// One solve by projected, preconditioned conjugate gradients (see the module's notes):
+/// corrects the pressure `total` (the world's, which holds the warm start the velocities
+/// already carry) or, with `None`, the scratch's drift pressure from zero, by `x` solving
+/// `A x = e/Δt²`, with `e = Δt·Dρ_i/Dt` for [`Constraint::Divergence`] and
+/// `e = ρ_i − ρ0 + Δt·Dρ_i/Dt` for [`Constraint::Density`], over the active set, and applies
+/// it to the velocities. Stops when the average `|e|/ρ0` (divergence, over the active set)
+/// or `e⁺/ρ0` (density, over the fluid) is at most `tolerance`, after at least
+/// `min_iterations` updates. Returns the number of updates.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn solve(
+    p: &Params,
+    f: &mut Fields,
+    total: Option<&mut [f32]>,
+    s: &mut Scratch,
+    constraint: Constraint,
+    dt: f32,
+    tolerance: f32,
+    min_iterations: u32,
+    max_iterations: u32,
+) -> u32 {
+    let n = f.v.len();
+    let rho0 = p.rest_density;
+    let scale = 1.0 / (n as f64 * rho0 as f64);
+    let dt2 = dt * dt;
+    let divergence = constraint == Constraint::Divergence;
+    let Scratch {
+        geometry,
+        direction,
+        product,
+        residual,
+        active,
+        drift,
+        lists,
+        ..
+    } = s;
+    let pressure: &mut [f32] = match total {
+        Some(total) => total,
+        None => {
+            drift.fill(0.0);
+            drift
+        }
+    };
+    let ctx = Lists { p, geometry, lists };
+    let error = |r: &[f32]| {
+        sum_over(n, |i| {
+            let e = r[i] * dt2;
+            (if divergence { e.abs() } else { e.max(0.0) }) as f64
+        }) * scale
+    };
+    let mut iterations = 0;
+    for round in 0..ROUNDS {
+        density_rate(&ctx, f.v, true, product);
+        // The right-hand side, the active set and the first search direction z = r/D.
+        let (rate, density) = (&*product, f.density);
+        residual
+            .par_iter_mut()
+            .zip(active.par_iter_mut())
+            .zip(direction.par_iter_mut())
+            .enumerate()
+            .with_min_len(MIN_CHUNK)
+            .for_each(|(i, ((r, active), d))| {
+                let e = if divergence {
+                    dt * rate[i]
+                } else {
+                    density[i] - rho0 + dt * rate[i]
+                };
+                *active = match (divergence, round) {
+                    (true, 0) => geometry[i].interior,
+                    (true, _) => *active,
+                    (false, 0) => e > 0.0 || pressure[i] > 0.0,
+                    (false, _) => *active || e > 0.0,
+                };
+                *r = if *active { e / dt2 } else { 0.0 };
+                *d = *r * geometry[i].factor;
+            });
+        if (error(residual) <= tolerance as f64 && iterations >= min_iterations)
+            || (round > 0 && iterations >= max_iterations)
+        {
+            break;
+        }
+        let mut rz = sum_over(n, |i| {
+            (residual[i] * residual[i] * geometry[i].factor) as f64
+        });
+        while iterations < max_iterations && rz > 0.0 {
+            // q = A d: the velocity change of the pressures d, then its density change.
+            pressure_velocity(&ctx, direction, dt, f.dv);
+            density_rate(&ctx, f.dv, false, product);
+            product
+                .par_iter_mut()
+                .zip(active.par_iter())
+                .with_min_len(MIN_CHUNK)
+                .for_each(|(q, &a)| *q = if a { -*q / dt } else { 0.0 });
+            let (d, q) = (&*direction, &*product);
+            let dq = sum_over(n, |i| (d[i] * q[i]) as f64);
+            if dq <= 0.0 {
+                break;
+            }
+            let alpha = (rz / dq) as f32;
+            f.v.par_iter_mut()
+                .zip(pressure.par_iter_mut())
+                .zip(residual.par_iter_mut())
+                .enumerate()
+                .with_min_len(MIN_CHUNK)
+                .for_each(|(i, ((v, k), r))| {
+                    *v += f.dv[i] * alpha;
+                    *k += alpha * d[i];
+                    *r -= alpha * q[i];
+                });
+            iterations += 1;
+            if (error(residual) <= tolerance as f64 && iterations >= min_iterations)
+                || iterations >= max_iterations
+            {
+                break;
+            }
+            let r = &*residual;
+            let rz_next = sum_over(n, |i| (r[i] * r[i] * geometry[i].factor) as f64);
+            let beta = (rz_next / rz) as f32;
+            rz = rz_next;
+            direction
+                .par_iter_mut()
+                .enumerate()
+                .with_min_len(MIN_CHUNK)
+                .for_each(|(i, d)| *d = r[i] * geometry[i].factor + beta * *d);
+        }
+        // No tension: the particles left with a negative pressure leave the active set at
+        // pressure 0, and what their negative part did to the velocities is taken back.
+        if !pressure.par_iter().any(|&k| k < 0.0) {
+            break;
+        }
+        direction
+            .par_iter_mut()
+            .zip(pressure.par_iter_mut())
+            .zip(active.par_iter_mut())
+            .with_min_len(MIN_CHUNK)
+            .for_each(|((d, k), active)| {
+                *d = (-*k).max(0.0);
+                if *k < 0.0 {
+                    *k = 0.0;
+                    *active = false;
+                }
+            });
+        pressure_velocity(&ctx, direction, dt, f.dv);
+        f.v.par_iter_mut()
+            .zip(f.dv.par_iter())
+            .with_min_len(MIN_CHUNK)
+            .for_each(|(v, dv)| *v += dv);
+        if iterations >= max_iterations {
+            break;
+        }
+    }
+    iterations
+}
+
+#[cfg(test)]
+pub(crate) mod for_tests {
+    //! The gathers on their own, for the checks against brute force in `world.rs`.
+    use super::*;
+
+    pub fn density_rate(p: &Params, s: &Scratch, v: &[Vector3<f32>], rate: &mut [f32]) {
+        let ctx = Lists {
+            p,
+            geometry: &s.geometry,
+            lists: &s.lists,
+        };
+        super::density_rate(&ctx, v, true, rate)
+    }
+
+    pub fn pressure_velocity(
+        p: &Params,
+        s: &Scratch,
+        kappa: &[f32],
+        dt: f32,
+        dv: &mut [Vector3<f32>],
+    ) {
+        let ctx = Lists {
+            p,
+            geometry: &s.geometry,
+            lists: &s.lists,
+        };
+        super::pressure_velocity(&ctx, kappa, dt, dv)
+    }
+}
