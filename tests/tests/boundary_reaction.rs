@@ -1,12 +1,21 @@
 //! The fluid's force on boundary particles, read back for rigid coupling: a tank that holds a
 //! column of water at rest carries its weight, and the force on the tank is exactly the
-//! opposite of the force the tank exerts on the fluid.
+//! opposite of the force the tank exerts on the fluid. Both solvers.
 
 use sph_core::nalgebra::Vector3;
-use sph_core::{Aabb, Config, World, rest_distance, sample_box_surface};
+use sph_core::{Aabb, Config, Solver, World, rest_distance, sample_box_surface};
 
 #[test]
-fn a_movable_tank_carries_the_weight_of_its_water() {
+fn a_movable_tank_carries_the_weight_of_its_water_wcsph() {
+    tank(Solver::Wcsph);
+}
+
+#[test]
+fn a_movable_tank_carries_the_weight_of_its_water_dfsph() {
+    tank(Solver::Dfsph(Default::default()));
+}
+
+fn tank(solver: Solver) {
     let r = 0.005_f32;
     let (width, height) = (0.08_f32, 0.16_f32);
     let g = 9.81_f32;
@@ -18,6 +27,7 @@ fn a_movable_tank_carries_the_weight_of_its_water() {
         .fluid
         .push(Aabb::new([0.0; 3], [width, height, width]));
     config.frame_interval = Some(0.05);
+    config.solver = solver;
     let mut world = World::new(config).expect("valid");
     // The tank as one movable body, placed where the built-in walls would be.
     let gap = rest_distance(world.kernel(), 2.0 * r) - r;

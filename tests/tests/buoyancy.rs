@@ -10,7 +10,7 @@
 //! does not move the equilibrium.
 
 use rapier3d::prelude::*;
-use sph_core::{Aabb, Config, World};
+use sph_core::{Aabb, Config, Solver, World};
 use sph_rigid_couple::Coupling;
 
 const R: f32 = 0.0125;
@@ -24,13 +24,14 @@ struct Run {
     handle: RigidBodyHandle,
 }
 
-fn pool(collider: ColliderBuilder, density: f32, start_y: f32) -> Run {
+fn pool(collider: ColliderBuilder, density: f32, start_y: f32, solver: Solver) -> Run {
     let domain = Aabb::new([0.0; 3], [WIDTH, 0.5, WIDTH]);
     let mut config = Config::new(R, domain);
     config
         .fluid
         .push(Aabb::new([0.0; 3], [WIDTH, DEPTH, WIDTH]));
     config.frame_interval = Some(0.02);
+    config.solver = solver;
     let mut fluid = World::new(config).expect("valid");
     let mut coupling = Coupling::new(PhysicsWorld::new(), &fluid);
     let (handle, _) = coupling.physics_mut().insert(
@@ -93,13 +94,23 @@ fn check(what: &str, density: f32, (fraction, spread): (f32, f32)) {
 }
 
 #[test]
-fn a_box_floats_at_its_density_ratio() {
+fn a_box_floats_at_its_density_ratio_wcsph() {
+    box_floats(Solver::Wcsph);
+}
+
+#[test]
+fn a_box_floats_at_its_density_ratio_dfsph() {
+    box_floats(Solver::Dfsph(Default::default()));
+}
+
+fn box_floats(solver: Solver) {
     let (hx, hy, hz) = (0.1_f32, 0.0625_f32, 0.1_f32);
     for density in [500.0_f32, 800.0] {
         let run = pool(
             ColliderBuilder::cuboid(hx, hy, hz),
             density,
             DEPTH + hy + 0.01,
+            solver,
         );
         let settled = settle(run, 8.0 * hx * hy * hz, |y, level| {
             4.0 * hx * hz * (level - (y - hy)).clamp(0.0, 2.0 * hy)
@@ -120,6 +131,7 @@ fn a_sphere_floats_at_its_density_ratio() {
             ColliderBuilder::ball(radius),
             density,
             DEPTH + radius + 0.01,
+            Solver::Wcsph,
         );
         let volume = 4.0 / 3.0 * std::f32::consts::PI * radius.powi(3);
         let settled = settle(run, volume, |y, level| cap(level - (y - radius)));
@@ -134,6 +146,7 @@ fn a_denser_box_sinks_to_the_floor() {
         ColliderBuilder::cuboid(hx, hy, hz),
         1500.0,
         DEPTH - hy - 0.02,
+        Solver::Wcsph,
     );
     while run.fluid.time() < 1.6 - 1e-9 {
         run.coupling.advance_frame(&mut run.fluid).expect("stable");

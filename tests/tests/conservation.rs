@@ -1,8 +1,8 @@
 //! Free fluid with no gravity and no walls: the pairwise forces cancel exactly, so total
-//! linear momentum is constant up to round-off.
+//! linear momentum is constant up to round-off. Both solvers.
 
 use sph_core::nalgebra::Vector3;
-use sph_core::{Aabb, Config, World};
+use sph_core::{Aabb, Config, Solver, World};
 
 /// A deterministic pseudo-random sequence in [−1, 1) (SplitMix64).
 fn noise(state: &mut u64) -> f32 {
@@ -15,13 +15,23 @@ fn noise(state: &mut u64) -> f32 {
 }
 
 #[test]
-fn momentum_is_conserved_without_gravity_and_walls() {
+fn momentum_is_conserved_without_gravity_and_walls_wcsph() {
+    momentum(Solver::Wcsph);
+}
+
+#[test]
+fn momentum_is_conserved_without_gravity_and_walls_dfsph() {
+    momentum(Solver::Dfsph(Default::default()));
+}
+
+fn momentum(solver: Solver) {
     let r = 0.01_f32;
     let d = 2.0 * r;
     let mut config = Config::new(r, Aabb::new([-1.0; 3], [1.0; 3]));
     config.walls = false;
     config.gravity = [0.0; 3];
     config.speed_of_sound = Some(20.0);
+    config.solver = solver;
     let mut seed = 7;
     let mut positions = Vec::new();
     let mut velocities = Vec::new();
@@ -59,7 +69,8 @@ fn momentum_is_conserved_without_gravity_and_walls() {
     let p0 = momentum(&world);
     let s0 = scale(&world);
     let mut max_force = 0.0_f64;
-    for _ in 0..400 {
+    // 0.15 s: about 400 WCSPH steps, 30 of DFSPH's, before the ball spreads to the domain.
+    while world.time() < 0.15 {
         world.step().expect("stable");
         let f = world
             .accelerations()
@@ -72,7 +83,7 @@ fn momentum_is_conserved_without_gravity_and_walls() {
     println!("Σ m|v| = {s0:.4e}, |ΔP| = {drift:.3e}, max |a| = {max_force:.1}");
     // The interactions are strong: a particle's acceleration reaches hundreds of m/s².
     assert!(max_force > 50.0);
-    // f32 round-off: each velocity update rounds at ~6e-8 relative; 400 steps of ~3,000
+    // f32 round-off: each velocity update rounds at ~6e-8 relative; some 400 steps of ~3,000
     // particles accumulate ≲ 1e-6 of Σ m|v|. A force that does not cancel pairwise drifts by
     // orders of magnitude more.
     assert!(

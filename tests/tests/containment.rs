@@ -1,14 +1,25 @@
 //! A high-speed dam break: a tall column thrown at a wall loses no particle through any wall.
+//! Both solvers.
 
 use sph_core::nalgebra::Vector3;
-use sph_core::{Aabb, Config, World, sample_block};
+use sph_core::{Aabb, Config, Solver, World, sample_block};
 
 #[test]
-fn fast_dam_break_loses_no_particle() {
+fn fast_dam_break_loses_no_particle_wcsph() {
+    dam_break(Solver::Wcsph);
+}
+
+#[test]
+fn fast_dam_break_loses_no_particle_dfsph() {
+    dam_break(Solver::Dfsph(Default::default()));
+}
+
+fn dam_break(solver: Solver) {
     let r = 0.01_f32;
     let domain = Aabb::new([0.0; 3], [0.6, 0.6, 0.2]);
     let mut config = Config::new(r, domain);
     config.frame_interval = Some(0.02);
+    config.solver = solver;
     // A 0.5 m column thrown sideways at 6 m/s, on top of its own fall: it hits the far wall
     // at about 7 m/s, runs up it and crashes back.
     let positions = sample_block([0.0; 3], [0.15, 0.5, 0.2], r);
