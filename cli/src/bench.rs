@@ -3,7 +3,7 @@
 use crate::frames::{FrameSteps, frame_of};
 use crate::presets::reference_dam_break_config as reference_dam_break;
 use anyhow::Result;
-use sph_core::{PhaseTimes, World};
+use sph_core::{Config, PhaseTimes, Solver, World};
 use sph_diffuse::{DiffuseConfig, DiffuseSystem, FluidState, Range};
 use sph_io::{BackgroundRecorder, RecordOptions, Recorder, SceneMeta};
 use std::time::{Duration, Instant};
@@ -35,8 +35,35 @@ impl RecordingCost {
     }
 }
 
+/// What to time.
+#[derive(Clone, Copy, Debug)]
+pub struct Options {
+    pub particle_radius: f32,
+    /// Steps to time, unless `duration` is given.
+    pub steps: usize,
+    /// Simulated seconds to time instead of a number of steps.
+    pub duration: Option<f64>,
+    pub solver: Solver,
+    /// Also time the same steps while recording.
+    pub record: bool,
+    /// Also time the diffuse pass after the impact.
+    pub diffuse: bool,
+}
+
+impl Options {
+    /// The reference dam break with the chosen solver.
+    fn config(&self) -> Result<Config> {
+        let mut config = reference_dam_break(self.particle_radius)?;
+        config.solver = self.solver;
+        Ok(config)
+    }
+}
+
 /// What the benchmark measured.
 pub struct Report {
+    pub solver: Solver,
+    /// Wall time of the timed steps (s).
+    pub wall_s: f64,
     pub fluid_particles: usize,
     pub boundary_particles: usize,
     pub threads: usize,
@@ -75,8 +102,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// Runs the dam break past its impact on the far wall (t = 0.6 s) with emission raised until
 /// there are as many diffuse as fluid particles, then times `steps` steps of each part with
 /// the paper's emission rate.
-fn diffuse_cost(particle_radius: f32, steps: usize) -> Result<DiffuseCost> {
-    let mut world = World::new(reference_dam_break(particle_radius)?)?;
+fn diffuse_cost(opts: &Options, steps: usize) -> Result<DiffuseCost> {
+    let mut world = World::new(opts.config()?)?;
     let n = world.positions().len();
     let config = DiffuseConfig {
         k_max: 2000.0,
@@ -130,16 +157,16 @@ fn diffuse_cost(particle_radius: f32, steps: usize) -> Result<DiffuseCost> {
 
 /// The benchmark scene, cut into 30 frames/s so that runs with and without recording take
 /// the same steps.
-fn world(particle_radius: f32) -> Result<World> {
-    let mut config = reference_dam_break(particle_radius)?;
+fn world(opts: &Options) -> Result<World> {
+    let mut config = opts.config()?;
     config.frame_interval = Some(1.0 / 30.0);
     Ok(World::new(config)?)
 }
 
 /// Runs `steps` steps twice, the second time recording every frame on the recorder's thread.
-fn recording_cost(particle_radius: f32, steps: usize, wall_without: f64) -> Result<RecordingCost> {
-    let mut world = world(particle_radius)?;
-    let config = reference_dam_break(particle_radius)?;
+fn recording_cost(opts: &Options, steps: usize, wall_without: f64) -> Result<RecordingCost> {
+    let mut world = world(opts)?;
+    let config = opts.config()?;
     let domain = (config.domain.min, config.domain.max);
     let path = std::env::temp_dir().join(format!("sph-bench-{}.mcap", std::process::id()));
     let scene = SceneMeta {
@@ -182,17 +209,21 @@ fn recording_cost(particle_radius: f32, steps: usize, wall_without: f64) -> Resu
     })
 }
 
-/// Runs `steps` steps of the reference dam break at `particle_radius`; with `record`, times
-/// them again while recording.
-pub fn run(particle_radius: f32, steps: usize, record: bool, with_diffuse: bool) -> Result<Report> {
+/// Times the reference dam break as `opts` says; with `record`, times the same steps again
+/// while recording.
+pub fn run(opts: &Options) -> Result<Report> {
     let before = rss_bytes("VmRSS:");
-    let mut world = world(particle_radius)?;
+    let mut world = world(opts)?;
     let n = world.positions().len();
-    let mut step_times = Vec::with_capacity(steps);
+    let mut step_times = Vec::new();
     let mut phases = PhaseTimes::default();
     let mut dt_sum = 0.0;
     let start = Instant::now();
-    for _ in 0..steps {
+    let more = |w: &World, done: usize| match opts.duration {
+        Some(d) => w.time() < d - 1e-9,
+        None => done < opts.steps,
+    };
+    while more(&world, step_times.len()) {
         let t = Instant::now();
         let info = world.step()?;
         step_times.push(t.elapsed());
@@ -200,18 +231,19 @@ pub fn run(particle_radius: f32, steps: usize, record: bool, with_diffuse: bool)
         dt_sum += info.dt as f64;
     }
     let wall = start.elapsed();
+    let steps = step_times.len();
     let peak = rss_bytes("VmHWM:");
     let bytes_per_fluid_particle = peak.map(|b| b as f64 / n as f64);
     let simulation_bytes_per_fluid_particle = peak
         .zip(before)
         .map(|(p, b)| p.saturating_sub(b) as f64 / n as f64);
-    let recording = if record {
-        Some(recording_cost(particle_radius, steps, wall.as_secs_f64())?)
+    let recording = if opts.record {
+        Some(recording_cost(opts, steps, wall.as_secs_f64())?)
     } else {
         None
     };
-    let diffuse = if with_diffuse {
-        Some(diffuse_cost(particle_radius, steps)?)
+    let diffuse = if opts.diffuse {
+        Some(diffuse_cost(opts, steps)?)
     } else {
         None
     };
@@ -219,6 +251,8 @@ pub fn run(particle_radius: f32, steps: usize, record: bool, with_diffuse: bool)
     let median = step_times.get(steps / 2).copied().unwrap_or_default();
     let per_step = |d: Duration| d.as_secs_f64() * 1e3 / steps.max(1) as f64;
     Ok(Report {
+        solver: opts.solver,
+        wall_s: wall.as_secs_f64(),
         fluid_particles: n,
         boundary_particles: world.boundary().len(),
         threads: rayon::current_num_threads(),
@@ -254,6 +288,8 @@ impl Report {
     pub fn to_json(&self) -> serde_json::Value {
         let ms = |d: Duration| d.as_secs_f64() * 1e3;
         serde_json::json!({
+            "solver": solver_name(self.solver),
+            "wall_s": self.wall_s,
             "fluid_particles": self.fluid_particles,
             "boundary_particles": self.boundary_particles,
             "threads": self.threads,
@@ -290,7 +326,10 @@ impl Report {
     pub fn print_table(&self) {
         let ms = |d: Duration| d.as_secs_f64() * 1e3;
         let total = ms(self.phase_ms.total()).max(1e-12);
-        println!("reference dam break (4 × 3 × 1.5 m tank, WCSPH)");
+        println!(
+            "reference dam break (4 × 3 × 1.5 m tank, {})",
+            solver_name(self.solver).to_uppercase()
+        );
         println!("  fluid particles        {:>12}", self.fluid_particles);
         println!("  boundary particles     {:>12}", self.boundary_particles);
         println!("  threads                {:>12}", self.threads);
@@ -302,6 +341,7 @@ impl Report {
         );
         println!("  mean dt (s)            {:>12.3e}", self.dt_mean);
         println!("  simulated time (s)     {:>12.4}", self.simulated_s);
+        println!("  wall time (s)          {:>12.2}", self.wall_s);
         println!("  phase split (mean ms per step):");
         for (name, d) in [
             ("neighbours", self.phase_ms.neighbours),
@@ -367,5 +407,13 @@ impl Report {
                 r.write_ms_per_frame
             );
         }
+    }
+}
+
+/// The solver's name as scene files and flags spell it.
+pub fn solver_name(solver: Solver) -> &'static str {
+    match solver {
+        Solver::Wcsph => "wcsph",
+        Solver::Dfsph(_) => "dfsph",
     }
 }

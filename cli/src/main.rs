@@ -30,6 +30,8 @@ struct Cli {
     command: Command,
 }
 
+// Parsed once per process: the size of the largest variant costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Command {
     /// Run a scene — a preset or a TOML scene file — and record every frame to MCAP
@@ -52,6 +54,9 @@ enum Command {
         /// Frames per simulated second (overrides the scene).
         #[arg(long)]
         fps: Option<f64>,
+        /// Pressure solver, `wcsph` (the paper's) or `dfsph` (overrides the scene).
+        #[arg(long)]
+        solver: Option<String>,
         /// The recording (default: the scene's `output.path`, else `out/<scene>.mcap`).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -147,6 +152,12 @@ enum Command {
         /// Steps to time.
         #[arg(long, default_value_t = 200)]
         steps: usize,
+        /// Simulated seconds to time instead of a number of steps.
+        #[arg(long, conflicts_with = "steps")]
+        duration: Option<f64>,
+        /// Pressure solver: `wcsph` or `dfsph`.
+        #[arg(long, default_value = "wcsph")]
+        solver: String,
         /// Fluid particle radius in metres.
         #[arg(long, default_value_t = 0.0125)]
         particle_radius: f32,
@@ -326,6 +337,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             particle_radius,
             duration,
             fps,
+            solver,
             out,
             fields,
             ply,
@@ -342,6 +354,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                 particle_radius,
                 duration,
                 fps,
+                solver,
                 out,
                 fields,
                 ply,
@@ -420,6 +433,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                     particle_radius,
                     duration,
                     fps: None,
+                    solver: None,
                     out: Some(path.clone()),
                     fields: Some("position,velocity".into()),
                     ply: None,
@@ -451,6 +465,8 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
         }
         Command::Bench {
             steps,
+            duration,
+            solver,
             particle_radius,
             record,
             diffuse,
@@ -459,7 +475,24 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             if steps == 0 {
                 bail!("--steps must be at least 1");
             }
-            let report = bench::run(particle_radius, steps, record, diffuse)?;
+            if let Some(d) = duration
+                && !(d.is_finite() && d > 0.0)
+            {
+                bail!("--duration must be positive, got {d}");
+            }
+            let solver = match solver.as_str() {
+                "wcsph" => sph_core::Solver::Wcsph,
+                "dfsph" => sph_core::Solver::Dfsph(Default::default()),
+                other => bail!("--solver: unknown solver `{other}` (known: wcsph, dfsph)"),
+            };
+            let report = bench::run(&bench::Options {
+                particle_radius,
+                steps,
+                duration,
+                solver,
+                record,
+                diffuse,
+            })?;
             if json {
                 println!("{}", report.to_json());
             } else {

@@ -26,6 +26,7 @@ pub struct RunOptions {
     pub particle_radius: Option<f32>,
     pub duration: Option<f64>,
     pub fps: Option<f64>,
+    pub solver: Option<String>,
     pub out: Option<PathBuf>,
     pub fields: Option<String>,
     pub ply: Option<PathBuf>,
@@ -111,6 +112,9 @@ fn load_scene(opts: &RunOptions, target: &str) -> Result<(Scene, String, PathBuf
     if let Some(d) = opts.duration {
         scene.simulation.duration = d;
     }
+    if let Some(s) = &opts.solver {
+        scene.simulation.solver = s.clone();
+    }
     if let Some(f) = opts.fps {
         scene.simulation.fps = f;
         scene.output.fps = None;
@@ -134,6 +138,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
             if opts.particle_radius.is_some()
                 || opts.duration.is_some()
                 || opts.fps.is_some()
+                || opts.solver.is_some()
                 || opts.out.is_some()
                 || opts.fields.is_some()
                 || opts.paper_resolution

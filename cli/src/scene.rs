@@ -3,7 +3,7 @@
 
 use anyhow::{Result, anyhow};
 use serde::{Deserialize, Serialize};
-use sph_core::{Aabb, Config};
+use sph_core::{Aabb, Config, Solver};
 use sph_diffuse::{DiffuseConfig, KindParams, Range, Rule};
 use sph_io::FluidFields;
 use std::path::{Path, PathBuf};
@@ -256,12 +256,16 @@ impl Scene {
                 "must be non-empty, without slashes",
             ));
         }
-        if s.solver != "wcsph" {
-            return Err(SceneError::new(
-                "simulation.solver",
-                format!("unknown solver `{}` (known: wcsph)", s.solver),
-            ));
-        }
+        let solver = match s.solver.as_str() {
+            "wcsph" => Solver::Wcsph,
+            "dfsph" => Solver::Dfsph(Default::default()),
+            other => {
+                return Err(SceneError::new(
+                    "simulation.solver",
+                    format!("unknown solver `{other}` (known: wcsph, dfsph)"),
+                ));
+            }
+        };
         positive("simulation.duration", s.duration)?;
         positive("simulation.fps", s.fps)?;
         let mut config = Config::new(
@@ -280,6 +284,7 @@ impl Scene {
             config.dt_max = dt;
         }
         config.frame_interval = Some(1.0 / s.fps);
+        config.solver = solver;
         if self.fluid.is_empty() {
             return Err(SceneError::new(
                 "fluid",

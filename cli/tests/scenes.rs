@@ -1,7 +1,7 @@
-//! The scenes: every preset runs end to end at a tiny size and records its bodies; scene
-//! files round-trip through `sph scene`; every kind of bad scene file gets an error naming its
-//! key and line, exit code 2 and no file; a run killed at any moment and resumed from its
-//! checkpoint ends bit-identical to an uninterrupted one.
+//! The scenes: every preset runs end to end at a tiny size with either solver and records
+//! its bodies; scene files round-trip through `sph scene`; every kind of bad scene file gets
+//! an error naming its key and line, exit code 2 and no file; a run killed at any moment and
+//! resumed from its checkpoint ends bit-identical to an uninterrupted one.
 
 use sph_io::{Frame, Recording};
 use std::path::{Path, PathBuf};
@@ -49,8 +49,8 @@ const TINY: &[(&str, &str, &str)] = &[
 
 #[test]
 fn every_preset_runs_and_records_its_bodies() {
-    for &(preset, r, duration) in TINY {
-        let out = temp(&format!("{preset}.mcap"));
+    for (&(preset, r, duration), solver) in TINY.iter().flat_map(|t| [(t, "wcsph"), (t, "dfsph")]) {
+        let out = temp(&format!("{preset}-{solver}.mcap"));
         let o = sph()
             .args([
                 "run",
@@ -59,6 +59,8 @@ fn every_preset_runs_and_records_its_bodies() {
                 r,
                 "--duration",
                 duration,
+                "--solver",
+                solver,
                 "--quiet",
             ])
             .arg("--out")
@@ -67,7 +69,7 @@ fn every_preset_runs_and_records_its_bodies() {
             .unwrap();
         assert!(
             o.status.success(),
-            "{preset}: {}",
+            "{preset} ({solver}): {}",
             String::from_utf8_lossy(&o.stderr)
         );
         let got = frames(&out);
