@@ -71,6 +71,9 @@ pub struct Report {
     pub ms_per_step_median: f64,
     pub particle_steps_per_s: f64,
     pub dt_mean: f64,
+    /// Mean conjugate-gradient updates per step of DFSPH's velocity projection and density
+    /// solve (0 with WCSPH).
+    pub iterations_mean: [f64; 2],
     pub simulated_s: f64,
     pub phase_ms: PhaseTimes,
     /// Peak resident memory over the fluid particle count.
@@ -218,6 +221,7 @@ pub fn run(opts: &Options) -> Result<Report> {
     let mut step_times = Vec::new();
     let mut phases = PhaseTimes::default();
     let mut dt_sum = 0.0;
+    let mut iterations = [0u64; 2];
     let start = Instant::now();
     let more = |w: &World, done: usize| match opts.duration {
         Some(d) => w.time() < d - 1e-9,
@@ -229,6 +233,8 @@ pub fn run(opts: &Options) -> Result<Report> {
         step_times.push(t.elapsed());
         phases += info.times;
         dt_sum += info.dt as f64;
+        iterations[0] += info.projection_iterations as u64;
+        iterations[1] += info.density_iterations as u64;
     }
     let wall = start.elapsed();
     let steps = step_times.len();
@@ -260,6 +266,7 @@ pub fn run(opts: &Options) -> Result<Report> {
         ms_per_step_median: median.as_secs_f64() * 1e3,
         particle_steps_per_s: (n * steps) as f64 / wall.as_secs_f64(),
         dt_mean: dt_sum / steps.max(1) as f64,
+        iterations_mean: iterations.map(|i| i as f64 / steps.max(1) as f64),
         simulated_s: world.time(),
         phase_ms: PhaseTimes {
             neighbours: Duration::from_secs_f64(per_step(phases.neighbours) / 1e3),
@@ -297,6 +304,8 @@ impl Report {
             "ms_per_step_median": self.ms_per_step_median,
             "particle_steps_per_s": self.particle_steps_per_s,
             "dt_mean": self.dt_mean,
+            "projection_iterations_mean": self.iterations_mean[0],
+            "density_iterations_mean": self.iterations_mean[1],
             "simulated_s": self.simulated_s,
             "phase_ms": {
                 "neighbours": ms(self.phase_ms.neighbours),
@@ -340,6 +349,15 @@ impl Report {
             self.particle_steps_per_s
         );
         println!("  mean dt (s)            {:>12.3e}", self.dt_mean);
+        if let Solver::Dfsph(_) = self.solver {
+            println!(
+                "  CG updates per step    {:>12}",
+                format!(
+                    "{:.1} + {:.1}",
+                    self.iterations_mean[0], self.iterations_mean[1]
+                )
+            );
+        }
         println!("  simulated time (s)     {:>12.4}", self.simulated_s);
         println!("  wall time (s)          {:>12.2}", self.wall_s);
         println!("  phase split (mean ms per step):");

@@ -93,7 +93,12 @@ pub(crate) struct Geometry {
 }
 
 /// One chunk's neighbour lists: the fluid neighbours `j ≠ i` of each of its particles
-/// within the support, and `∇W_ij`.
+/// within the support, and `∇W_ij` (16 bytes a neighbour). Measured on the first 0.3 s of
+/// the reference dam break (`sph bench --solver dfsph --duration 0.3`) and not kept:
+/// storing `W'(r_ij)/r_ij` alone and recomputing `x_i − x_j` halves the lists' memory but
+/// took 33.9 s against 29.4 s; shrinking the lists after each build, or growing them by a
+/// quarter instead of doubling, raised the peak memory (1,008 and 903 bytes a fluid
+/// particle against 845: the allocator keeps the blocks each reallocation frees).
 #[derive(Clone, Debug, Default)]
 struct ChunkList {
     /// Where each particle's neighbours begin in `j`; one more entry than particles.
