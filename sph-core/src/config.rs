@@ -99,7 +99,9 @@ pub struct Config {
     pub cfl: f32,
     /// Smallest time step (s).
     pub dt_min: f32,
-    /// Largest time step (s).
+    /// Largest time step (s). Default 0.02 s: WCSPH's acoustic condition keeps its steps far
+    /// below it; DFSPH's steps are set by the flow and by its own bound `0.09·√(d/|g|)`
+    /// ([`crate::dfsph`]), which is 20 ms at scene 2's paper size (`d` = 0.5 m).
     pub dt_max: f32,
     /// Output frame interval (s): steps are cut so that one ends exactly on every multiple of
     /// it. `None`: steps are never cut.
@@ -141,7 +143,7 @@ impl Config {
             speed_of_sound: None,
             cfl: 0.4,
             dt_min: 1e-6,
-            dt_max: 5e-3,
+            dt_max: 0.02,
             frame_interval: None,
             domain,
             walls: true,
