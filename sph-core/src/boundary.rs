@@ -134,7 +134,7 @@ impl Boundary {
 
     /// Adds a body sampled as `points`, computing each particle's volume over the body's own
     /// particles with `kernel`. A static body's particles are stored in the Z-order of its
-    /// own grid rather than as given (**[choice]**): nothing moves them later, and a layer
+    /// own grid rather than as given (**\[choice\]**): nothing moves them later, and a layer
     /// that holds one static body (the domain's walls) then has its points in grid order,
     /// which spares its grid 8 bytes a particle. Movable bodies keep their order, which
     /// their owner's pose updates rely on.

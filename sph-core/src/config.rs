@@ -42,8 +42,9 @@ pub enum Solver {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Dfsph {
-    /// The velocity projection stops when the average density change its velocities would
-    /// make in a step, `|Dρ/Dt|·Δt/ρ0` over the particles it acts on, is at most this.
+    /// The velocity projection stops when the density change its velocities would make in
+    /// a step, `|Dρ/Dt|·Δt/ρ0` summed over the particles it acts on, is at most this times the
+    /// fluid's particle count.
     /// Default 10⁻⁴ (measured: 10⁻³ lets the hydrostatic column drift).
     pub velocity_tolerance: f32,
     /// The constant-density solve stops when the average compression predicted at the
@@ -73,7 +74,7 @@ impl Default for Dfsph {
 pub struct Config {
     /// Fluid particle radius `r` (m); particles are spaced `d = 2r`.
     pub particle_radius: f32,
-    /// Kernel support radius `h` (m); `None` means `4r` (scheme.md §1 **[choice]**).
+    /// Kernel support radius `h` (m); `None` means `4r` (scheme.md §1 **\[choice\]**).
     pub support_radius: Option<f32>,
     /// Rest density `ρ0` (kg/m³).
     pub rest_density: f32,
@@ -126,7 +127,9 @@ pub struct Config {
     /// `v/c` ≈ 10% with the default speed of sound; three times that means the model has
     /// broken down (too large a step, too small a `c`).
     pub max_density_error: f32,
-    /// The pressure solver. Default WCSPH, the paper's.
+    /// The pressure solver. Default WCSPH, the paper's (also for states saved before there
+    /// was a choice).
+    #[serde(default)]
     pub solver: Solver,
 }
 

@@ -23,7 +23,7 @@
 //! diagonal `D_i = |S_i|² + Σ_j |m ∇W_ij|²` (the papers' `ρ_i/α_i`, eqs. 11–12). Both solves
 //! find their pressures by conjugate gradients preconditioned with `D`.
 //!
-//! Choices the papers leave open (**[choice]**, each measured against the hydrostatic
+//! Choices the papers leave open (**\[choice\]**, each measured against the hydrostatic
 //! column, the Martin–Moyce surge front and the tank's weight of `tests/`; README, DFSPH):
 //! - *Split solve.* The paper's order (divergence solve on the step's start velocities, then
 //!   the density solve) left a tall column at rest moving and compressed at steps of
@@ -64,20 +64,20 @@ const CHUNK: usize = 512;
 
 /// Neighbours (the particle itself and boundary particles included) below which a particle
 /// counts as at the free surface and the velocity projection leaves it alone.
-pub(crate) const MIN_NEIGHBOURS: u32 = 20;
+pub const MIN_NEIGHBOURS: u32 = 20;
 
 /// Density, as a fraction of `ρ0`, below which the velocity projection leaves a particle
 /// alone.
-pub(crate) const ACTIVE_DENSITY: f32 = 0.99;
+pub const ACTIVE_DENSITY: f32 = 0.99;
 
 /// The share of the density solve's velocity change that stays in the velocities.
-pub(crate) const DRIFT_KEPT: f32 = 0.5;
+pub const DRIFT_KEPT: f32 = 0.5;
 
 /// `λ` of the step bound `Δt ≤ λ·√(d/|g|)`.
-pub(crate) const STEP_BOUND: f32 = 0.09;
+pub const STEP_BOUND: f32 = 0.09;
 
 /// Restarts of a projected CG solve when particles leave its active set.
-const ROUNDS: usize = 4;
+pub const ROUNDS: usize = 4;
 
 /// What the density pass leaves for the rest of a step: constant while the positions are.
 #[derive(Clone, Copy, Debug, Default)]
@@ -337,9 +337,9 @@ pub(crate) struct Fields<'a> {
 /// already carry) or, with `None`, the scratch's drift pressure from zero, by `x` solving
 /// `A x = e/Δt²`, with `e = Δt·Dρ_i/Dt` for [`Constraint::Divergence`] and
 /// `e = ρ_i − ρ0 + Δt·Dρ_i/Dt` for [`Constraint::Density`], over the active set, and applies
-/// it to the velocities. Stops when the average `|e|/ρ0` (divergence, over the active set)
-/// or `e⁺/ρ0` (density, over the fluid) is at most `tolerance`, after at least
-/// `min_iterations` updates. Returns the number of updates.
+/// it to the velocities. Stops when `|e|/ρ0` (divergence) or `e⁺/ρ0` (density), summed over
+/// the active set and divided by the fluid's particle count, is at most `tolerance`, after
+/// at least `min_iterations` updates. Returns the number of updates.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn solve(
     p: &Params,

@@ -49,7 +49,7 @@ pub(crate) struct Neighbourhood<'a> {
 }
 
 /// The Tait equation of state, `p = B((ρ/ρ0)^γ − 1)` with `γ = 7` (the paper's eq. 3 with the
-/// sign erratum of scheme.md §1), clamped at 0 so free surfaces do not attract (**[choice]**).
+/// sign erratum of scheme.md §1), clamped at 0 so free surfaces do not attract (**\[choice\]**).
 #[inline]
 pub fn tait_pressure(density: f32, rest_density: f32, stiffness: f32) -> f32 {
     let ratio = density / rest_density;

@@ -58,7 +58,7 @@ pub struct StepInfo {
     pub times: PhaseTimes,
 }
 
-/// A WCSPH fluid in a box, with boundary bodies.
+/// An SPH fluid (WCSPH or DFSPH, [`Config::solver`]) in a box, with boundary bodies.
 ///
 /// ```
 /// use sph_core::{Aabb, Config, World};
@@ -366,7 +366,7 @@ impl World {
     /// Adds a boundary body sampled as `points` (world coordinates). A movable body's
     /// particles keep the order given; they are then moved by its owner through
     /// [`World::body_motion_mut`], and the fluid's force on them is read from
-    /// [`World::boundary_forces`]. A static body's particles are stored in Z-order instead
+    /// [`Boundary::body_forces`]. A static body's particles are stored in Z-order instead
     /// (see [`Boundary::body_positions`]).
     pub fn add_boundary_body(
         &mut self,
@@ -541,7 +541,8 @@ impl World {
 
     /// Advances by one adaptive step (Algorithm 1, lines 2–11): density and pressure,
     /// accelerations, a CFL step cut to the next frame time, symplectic Euler (velocity, then
-    /// position with the new velocity), then the neighbour grid over the new positions.
+    /// position with the new velocity), then the neighbour grid over the new positions. With
+    /// DFSPH the pressure comes from its two solves instead ([`crate::dfsph`]).
     pub fn step(&mut self) -> Result<StepInfo, StepError> {
         if let Some(e) = &self.failure {
             return Err(e.clone());
