@@ -42,9 +42,10 @@
 //!   on the particles outside that set, or stale pressure carries the front ahead (15%).
 //! - *Half the drift correction is kept* ([`DRIFT_KEPT`]). The positions move with the
 //!   density solve's whole velocity change, but only half of it stays in the velocities.
-//!   Kept whole, the correction adds energy at long steps; dropped (a pure position
-//!   correction), the density solve no longer converges at 3–4.5 ms, because the kept
-//!   expansion is what warm-starts it.
+//!   Kept whole, as in the papers, it is one of the three things that put the Martin–Moyce
+//!   front 17% ahead (with the density gate above and WCSPH's unbounded viscosity);
+//!   dropped (a pure position correction), the density solve no longer converges at
+//!   3–4.5 ms, because the kept expansion is what warm-starts it.
 //! - *Step bound* `Δt ≤` [`STEP_BOUND`]`·√(d/|g|)` besides the CFL condition without the
 //!   speed of sound: the column passes every check at 2.78 ms (`d` = 1 cm) and at 4.17 ms
 //!   (`d` = 2.5 cm), and fails at 3.33 ms and 5.0 ms; 0.09 lies between at both spacings.
