@@ -1164,11 +1164,8 @@ mod tests {
             .collect()
     }
 
-    /// DFSPH's density, and its rate of density change through the neighbour lists, against
-    /// the brute-force density sum and its central difference in time along the velocities
-    /// (fluid and body): the rate is the derivative the solves assume.
-    #[test]
-    fn dfsph_density_rate_is_the_derivative_of_the_density() {
+    /// The disordered world with DFSPH's densities, geometry and neighbour lists.
+    fn dfsph_world() -> (World, Vec<f32>, dfsph::Scratch) {
         let w = disordered_world();
         let n = w.positions.len();
         let nb = neighbourhood(&w.grid, &w.boundary);
@@ -1176,6 +1173,16 @@ mod tests {
         let mut s = dfsph::Scratch::default();
         s.resize(n);
         dfsph::density_geometry(&w.params, &nb, &w.positions, &mut rho, &mut s);
+        (w, rho, s)
+    }
+
+    /// DFSPH's density, and its rate of density change through the neighbour lists, against
+    /// the brute-force density sum and its central difference in time along the velocities
+    /// (fluid and body): the rate is the derivative the solves assume.
+    #[test]
+    fn dfsph_density_rate_is_the_derivative_of_the_density() {
+        let (w, rho, s) = dfsph_world();
+        let n = w.positions.len();
         let mut rate = vec![0.0; n];
         dfsph::for_tests::density_rate(&w.params, &s, &w.velocities, &mut rate);
         let p = &w.params;
@@ -1213,13 +1220,8 @@ mod tests {
     /// sum of its formula over every pair, fluid and boundary.
     #[test]
     fn dfsph_pressure_velocity_matches_brute_force() {
-        let w = disordered_world();
+        let (w, _, s) = dfsph_world();
         let n = w.positions.len();
-        let nb = neighbourhood(&w.grid, &w.boundary);
-        let mut rho = vec![0.0; n];
-        let mut s = dfsph::Scratch::default();
-        s.resize(n);
-        dfsph::density_geometry(&w.params, &nb, &w.positions, &mut rho, &mut s);
         let k: Vec<f32> = (0..n).map(|i| 1e-3 * ((i * 7919) % 13) as f32).collect();
         let mut dv = vec![Vector3::zeros(); n];
         let dt = 0.002;
