@@ -37,10 +37,11 @@ pub enum StepError {
         quantity: &'static str,
     },
     /// A particle was compressed past the configured bound (`Config::max_density_error`):
-    /// the weakly compressible model no longer holds.
+    /// the weakly compressible model no longer holds, or DFSPH's density solve did not reach
+    /// it within its step.
     #[error(
         "step {step} (t = {time:.6} s): particle {particle} is compressed by {error_percent:.2}% \
-         (bound {bound_percent:.2}%); lower max_dt or raise speed_of_sound"
+         (bound {bound_percent:.2}%); {remedy}"
     )]
     DensityError {
         /// Steps completed before the failing one.
@@ -53,6 +54,10 @@ pub enum StepError {
         error_percent: f32,
         /// The configured bound, in percent.
         bound_percent: f32,
+        /// What to change, for the solver in use: with WCSPH a shorter step or a stiffer
+        /// fluid (`dt_max`, `speed_of_sound`); with DFSPH a shorter step or more solver
+        /// iterations (`dt_max`, `solver.max_iterations`).
+        remedy: &'static str,
     },
     /// A fluid particle went through a wall of the domain.
     #[error(

@@ -790,6 +790,12 @@ impl World {
                 particle: worst,
                 error_percent: 100.0 * max_density_error,
                 bound_percent: 100.0 * self.config.max_density_error,
+                remedy: match self.config.solver {
+                    Solver::Wcsph => "lower dt_max (scene: max_dt) or raise speed_of_sound",
+                    Solver::Dfsph(_) => {
+                        "lower dt_max (scene: max_dt) or raise solver.max_iterations"
+                    }
+                },
             });
         }
         Ok(max_density_error)

@@ -1,7 +1,7 @@
 //! Bad input and failing steps end in errors that say what went wrong, never a panic.
 
 use sph_core::nalgebra::Vector3;
-use sph_core::{Aabb, Config, StepError, World};
+use sph_core::{Aabb, Config, Dfsph, Solver, StepError, World};
 
 fn base() -> Config {
     let mut c = Config::new(0.01, Aabb::new([0.0; 3], [0.5, 0.5, 0.5]));
@@ -136,4 +136,28 @@ fn an_unstable_step_is_an_error_with_step_time_and_particle() {
     assert!(msg.contains("step") && msg.contains("particle"), "{msg}");
     // The world does not carry on.
     assert_eq!(world.step().unwrap_err(), err);
+}
+
+#[test]
+fn a_density_error_names_the_remedy_of_its_solver() {
+    // A bound far below the hydrostatic compression of the column (about g·H/c² with WCSPH,
+    // the solve's tolerance with DFSPH) is crossed within a few steps.
+    for (solver, remedy) in [
+        (Solver::Wcsph, "speed_of_sound"),
+        (Solver::Dfsph(Dfsph::default()), "solver.max_iterations"),
+    ] {
+        let mut config = base();
+        config.max_density_error = 1e-6;
+        config.solver = solver;
+        let mut world = World::new(config).unwrap();
+        let err = (0..100)
+            .find_map(|_| world.step().err())
+            .expect("the bound is crossed");
+        assert!(
+            matches!(err, StepError::DensityError { .. }),
+            "{solver:?}: {err}"
+        );
+        let msg = err.to_string();
+        assert!(msg.contains("max_dt") && msg.contains(remedy), "{msg}");
+    }
 }
