@@ -611,20 +611,14 @@ impl World {
             &mut self.accelerations,
         );
         if self.boundary.has_movable() {
-            let (grid, bx, bv, bvol, forces) =
-                self.boundary.layer_mut(Boundary::MOVING).reaction_parts();
-            wcsph::boundary_reactions(
+            react_on_bodies(
                 &self.params,
-                grid,
                 &self.grid,
+                &mut self.boundary,
                 &self.positions,
                 &self.velocities,
                 &self.densities,
                 &self.pressure_terms,
-                bx,
-                bv,
-                bvol,
-                forces,
             );
         }
         let t2 = Instant::now();
@@ -737,20 +731,14 @@ impl World {
             // The bodies feel the pressure the fluid keeps, and the wall friction at the
             // step's start velocities, which the force pass gave the fluid.
             let (pressure, start_velocity) = solve.body_pressure(&self.pressure_terms);
-            let (grid, bx, bv, bvol, forces) =
-                self.boundary.layer_mut(Boundary::MOVING).reaction_parts();
-            wcsph::boundary_reactions(
+            react_on_bodies(
                 p,
-                grid,
                 &self.grid,
+                &mut self.boundary,
                 x,
                 start_velocity,
                 &self.densities,
                 pressure,
-                bx,
-                bv,
-                bvol,
-                forces,
             );
         }
         let t2 = Instant::now();
@@ -961,6 +949,24 @@ fn neighbourhood<'a>(grid: &'a Grid, boundary: &'a Boundary) -> Neighbourhood<'a
         fluid: grid,
         boundary: [layer(Boundary::STATIC), layer(Boundary::MOVING)],
     }
+}
+
+/// The fluid's pressure and friction forces on the movable bodies' particles
+/// ([`wcsph::boundary_reactions`]), from the fluid at positions `x` and velocities `v` with
+/// pressure terms `pressure`, into the moving layer's force column.
+fn react_on_bodies(
+    p: &Params,
+    fluid_grid: &Grid,
+    boundary: &mut Boundary,
+    x: &[Vector3<f32>],
+    v: &[Vector3<f32>],
+    density: &[f32],
+    pressure: &[f32],
+) {
+    let (grid, bx, bv, bvol, forces) = boundary.layer_mut(Boundary::MOVING).reaction_parts();
+    wcsph::boundary_reactions(
+        p, grid, fluid_grid, x, v, density, pressure, bx, bv, bvol, forces,
+    );
 }
 
 /// The largest speed among `v`.
