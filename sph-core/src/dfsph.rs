@@ -55,6 +55,10 @@
 //! solves' two gathers per iteration read one index and one stored gradient per neighbour
 //! rather than searching the grid. Every pass gathers, like WCSPH's: results do not depend
 //! on the number of threads, and the solvers' sums are added per fixed chunk, in chunk order.
+//! The pass that builds the lists stays scalar: a lane version (each cell's candidates packed
+//! once as in [`crate::lanes`], sums eight at a time, list entries taken from the lanes by
+//! their mask) took 26.8% and 26.6% of a step against the scalar pass's 26.2% and 24.2%, in
+//! alternating runs of `sph bench --solver dfsph --steps 40` (2026-12-16).
 
 use crate::wcsph::{MIN_CHUNK, Neighbourhood, Params};
 use nalgebra::Vector3;
