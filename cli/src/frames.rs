@@ -95,6 +95,8 @@ pub fn frame_of(
             .iter()
             .map(|s| s.max_density_error as f64)
             .fold(0.0, f64::max),
+        projection_iterations: fluid.iter().map(|s| s.projection_iterations as u64).sum(),
+        density_iterations: fluid.iter().map(|s| s.density_iterations as u64).sum(),
         fluid_count: world.positions().len() as u64,
         phase_ms: PhaseMs {
             neighbours: total(|s| s.times.neighbours),

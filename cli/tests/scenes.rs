@@ -88,6 +88,14 @@ fn every_preset_runs_and_records_its_bodies() {
             let recorded: Vec<&str> = f.bodies.iter().map(|b| b.name.as_str()).collect();
             assert_eq!(recorded, names, "{preset}");
         }
+        // Each DFSPH step projects at least once (its minimum); WCSPH solves nothing.
+        for f in &got[1..] {
+            let (steps, cg) = (f.stats.steps, f.stats.projection_iterations);
+            match solver {
+                "dfsph" => assert!(cg >= steps && steps > 0, "{preset}: {cg} in {steps}"),
+                _ => assert_eq!(cg + f.stats.density_iterations, 0, "{preset}"),
+            }
+        }
         if preset == "falling-bodies" {
             // Dynamic bodies fell; the basin's walls stayed put.
             let (first, last) = (&got[0], got.last().unwrap());

@@ -46,6 +46,10 @@ pub const STATS_SCHEMA: &str = r#"{
     "dt_mean": {"type": "number"},
     "dt_max": {"type": "number"},
     "max_density_error": {"type": "number"},
+    "projection_iterations": {"type": "integer",
+      "description": "CG updates of DFSPH's velocity projection in the frame (0 with WCSPH)"},
+    "density_iterations": {"type": "integer",
+      "description": "CG updates of DFSPH's density solve in the frame (0 with WCSPH)"},
     "fluid_count": {"type": "integer"},
     "diffuse": {"type": "object", "properties": {
       "spray": {"type": "integer"}, "foam": {"type": "integer"}, "bubble": {"type": "integer"}}},

@@ -232,6 +232,13 @@ pub struct FrameStats {
     pub dt_max: f64,
     /// Largest density error `(ρ − ρ0)/ρ0` in this frame.
     pub max_density_error: f64,
+    /// Conjugate-gradient updates of DFSPH's velocity projection over the frame's steps (0
+    /// with WCSPH, and in recordings made before it was recorded).
+    #[serde(default)]
+    pub projection_iterations: u64,
+    /// Conjugate-gradient updates of DFSPH's density solve over the frame's steps.
+    #[serde(default)]
+    pub density_iterations: u64,
     /// Fluid particles.
     pub fluid_count: u64,
     /// Live diffuse particles by kind.

@@ -93,6 +93,8 @@ fn frame(k: usize) -> Frame {
             dt_mean: 2.3e-4,
             dt_max: 2.5e-4,
             max_density_error: 0.012,
+            projection_iterations: 12 + k as u64,
+            density_iterations: 9,
             fluid_count: n as u64,
             diffuse: DiffuseCounts {
                 spray: 14,
