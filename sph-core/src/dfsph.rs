@@ -103,7 +103,12 @@ pub(crate) struct Geometry {
 /// storing `W'(r_ij)/r_ij` alone and recomputing `x_i − x_j` halves the lists' memory but
 /// took 33.9 s against 29.4 s; shrinking the lists after each build, or growing them by a
 /// quarter instead of doubling, raised the peak memory (1,008 and 903 bytes a fluid
-/// particle against 845: the allocator keeps the blocks each reallocation frees).
+/// particle against 845: the allocator keeps the blocks each reallocation frees). Rounding
+/// `∇W_ij` to 16-bit fixed point (10 bytes a neighbour; odd rounding keeps the operator
+/// symmetric) took the peak from 736 to 572 bytes but made no step faster
+/// (`sph bench --solver dfsph --steps 40`: forces 201 and 203 ms against 197 and 199; the
+/// density pass 16 ms slower), and put the density rate 2.9% off its brute-force derivative,
+/// where the unit test's bound is 1% (2026-12-16).
 #[derive(Clone, Debug, Default)]
 struct ChunkList {
     /// Where each particle's neighbours begin in `j`; one more entry than particles.
