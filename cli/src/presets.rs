@@ -97,6 +97,7 @@ fn simulation(r: f32, gravity: f32, duration: f64) -> Simulation {
         fps: 30.0,
         max_dt: None,
         solver: "wcsph".into(),
+        dfsph: None,
     }
 }
 

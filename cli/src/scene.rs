@@ -3,7 +3,7 @@
 
 use anyhow::{Result, anyhow};
 use serde::{Deserialize, Serialize};
-use sph_core::{Aabb, Config, Solver};
+use sph_core::{Aabb, Config, Dfsph, Solver};
 use sph_diffuse::{DiffuseConfig, KindParams, Range, Rule};
 use sph_io::FluidFields;
 use std::path::{Path, PathBuf};
@@ -50,6 +50,22 @@ pub struct Simulation {
     pub max_dt: Option<f32>,
     #[serde(default = "defaults::solver")]
     pub solver: String,
+    /// DFSPH's settings, read only with `solver = "dfsph"` (so `--solver` can switch a file
+    /// either way); each left out keeps `sph_core::Dfsph`'s default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dfsph: Option<DfsphKeys>,
+}
+
+/// `[simulation.dfsph]`.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DfsphKeys {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity_tolerance: Option<f32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub density_tolerance: Option<f32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_iterations: Option<u32>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -258,7 +274,15 @@ impl Scene {
         }
         let solver = match s.solver.as_str() {
             "wcsph" => Solver::Wcsph,
-            "dfsph" => Solver::Dfsph(Default::default()),
+            "dfsph" => {
+                let keys = s.dfsph.unwrap_or_default();
+                let d = Dfsph::default();
+                Solver::Dfsph(Dfsph {
+                    velocity_tolerance: keys.velocity_tolerance.unwrap_or(d.velocity_tolerance),
+                    density_tolerance: keys.density_tolerance.unwrap_or(d.density_tolerance),
+                    max_iterations: keys.max_iterations.unwrap_or(d.max_iterations),
+                })
+            }
             other => {
                 return Err(SceneError::new(
                     "simulation.solver",
@@ -377,6 +401,8 @@ pub fn config_key(field: &str) -> String {
         "simulation.max_dt".into()
     } else if field == "frame_interval" {
         "simulation.fps".into()
+    } else if let Some(key) = field.strip_prefix("solver.") {
+        format!("simulation.dfsph.{key}")
     } else if let Some(rest) = field.strip_prefix("domain") {
         format!("domain{rest}")
     } else {

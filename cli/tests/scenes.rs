@@ -228,6 +228,18 @@ fn bad_scene_files_name_the_key_and_line() {
             Some(5),
         ),
         (
+            "zero DFSPH iterations",
+            "duration = 0.2",
+            &["duration = 0.2\nsolver = \"dfsph\"\n[simulation.dfsph]\nmax_iterations = 0"],
+            Some(7),
+        ),
+        (
+            "unknown DFSPH key",
+            "duration = 0.2",
+            &["duration = 0.2\nsolver = \"dfsph\"\n[simulation.dfsph]\niterations = 50"],
+            Some(7),
+        ),
+        (
             "output fps",
             "duration = 0.2",
             &["duration = 0.2\n[output]\nfps = 7"],
@@ -280,6 +292,36 @@ fn bad_scene_files_name_the_key_and_line() {
     let file = dir.join("good.toml");
     std::fs::write(&file, GOOD).unwrap();
     run_quietly(&file, &out);
+}
+
+#[test]
+fn dfsph_settings_in_a_scene_reach_the_solver() {
+    // One CG update a solve at most: each step's projection takes exactly one (its minimum),
+    // the density solve at most one.
+    let dir = temp("dfsph-keys");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("capped.toml");
+    let text = GOOD.replacen(
+        "duration = 0.2",
+        "duration = 0.2\nsolver = \"dfsph\"\n[simulation.dfsph]\nmax_iterations = 1",
+        1,
+    );
+    std::fs::write(&file, text).unwrap();
+    let out = dir.join("capped.mcap");
+    let o = sph()
+        .arg("run")
+        .arg(&file)
+        .args(["--particle-radius", "0.02", "--quiet", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in &frames(&out)[1..] {
+        let s = &f.stats;
+        assert!(s.steps > 0);
+        assert_eq!(s.projection_iterations, s.steps, "frame {}", s.frame);
+        assert!(s.density_iterations <= s.steps, "frame {}", s.frame);
+    }
 }
 
 #[test]

@@ -781,7 +781,8 @@ impl World {
                 remedy: match self.config.solver {
                     Solver::Wcsph => "lower dt_max (scene: max_dt) or raise speed_of_sound",
                     Solver::Dfsph(_) => {
-                        "lower dt_max (scene: max_dt) or raise solver.max_iterations"
+                        "lower dt_max (scene: max_dt) or raise solver.max_iterations \
+                         (scene: simulation.dfsph.max_iterations)"
                     }
                 },
             });
