@@ -55,14 +55,35 @@
 //! solves' two gathers per iteration read one index and one stored gradient per neighbour
 //! rather than searching the grid. Every pass gathers, like WCSPH's: results do not depend
 //! on the number of threads, and the solvers' sums are added per fixed chunk, in chunk order.
-//! The pass that builds the lists stays scalar: a lane version (each cell's candidates packed
-//! once as in [`crate::lanes`], sums eight at a time, list entries taken from the lanes by
-//! their mask) took 26.8% and 26.6% of a step against the scalar pass's 26.2% and 24.2%, in
-//! alternating runs of `sph bench --solver dfsph --steps 40` (2026-12-16).
+//! The pass that builds the lists packs the candidates within reach of each cell once (as
+//! [`crate::lanes`] does); each particle keeps those inside its support eight at a time with
+//! a lane permutation ([`lanes::compress2`]) and evaluates the kept kernels eight at a time.
+//! Against the scalar pass it replaced, the density phase of `sph bench --solver dfsph
+//! --duration 0.3` went from 31.7–31.9 to 17.0–17.2 ms a step (2026-12-17) in three steps: a
+//! branch-free filter over the unpacked candidates (28.4–29.3), packing per cell (19.1–24.5),
+//! the permutation. Tried the same day and not kept: permuting the offsets `x_i − x_j` as well,
+//! so that the lanes compute `∇W_ij` (20.8–24.2 against 16.5–20.4); skipping blocks without a
+//! hit (no change). An earlier lane version that took the list entries out of the lanes one
+//! mask bit at a time took 26.8% and 26.6% of a step against the scalar pass's 26.2% and
+//! 24.2% (2026-12-16).
+//!
+//! The solves' gathers read the lists with scalar loads, in two (velocity change) and four
+//! (density rate) independent sums to shorten the chains of dependent additions. Both scale
+//! with the threads (one thread: 95.6 ms of forces a step, two: 46.7), so they are bound by
+//! instructions, not memory. Not kept (`sph bench --solver dfsph --duration 0.3`,
+//! 2026-12-17): AVX2 gather instructions over lists padded to whole lanes, one array a
+//! coordinate (forces 73.8–76.9 ms a step against 61.2–65.0); one 16-byte record a neighbour
+//! instead of two arrays (63.8–64.8 against 60.0–62.2). A CG update is four passes over the
+//! fluid (velocity change; product with `d·q`; update with the error and `r·z`; direction) and
+//! a round starts with one (rate, residual, set, direction, error, `r·z`).
 
+use crate::CubicSpline;
+use crate::Grid;
+use crate::lanes::{self, CellReach, LANES, Lane, Packed};
 use crate::wcsph::{MIN_CHUNK, Neighbourhood, Params};
 use nalgebra::Vector3;
 use rayon::prelude::*;
+use std::cell::RefCell;
 
 /// Particles per rayon task and per neighbour list.
 const CHUNK: usize = 512;
@@ -167,9 +188,111 @@ impl Scratch {
     }
 }
 
+thread_local! {
+    /// The density pass's candidates of the cell under way and the hits of the particle
+    /// under way.
+    static DENSITY_SCRATCH: RefCell<DensityScratch> = RefCell::default();
+}
+
+#[derive(Default)]
+struct DensityScratch {
+    /// The cell the candidates were packed for.
+    cell: Option<usize>,
+    /// Fluid candidates within reach of the cell: position and index (as `f32` bits).
+    fluid: Packed<4>,
+    /// The same for each boundary layer.
+    boundary: [Packed<4>; 2],
+    hits: Hits,
+}
+
+/// Packs the candidates of `grid`'s `cells` within `reach`: position and index.
+fn pack_reach(
+    grid: &Grid,
+    cells: &[u32],
+    xs: &[Vector3<f32>],
+    reach: &CellReach,
+    pk: &mut Packed<4>,
+) {
+    pk.start(grid.count_points_in(cells));
+    let mut k = 0;
+    grid.for_each_point_in(cells, |j| {
+        let xj = xs[j];
+        if reach.holds(&xj) {
+            pk.set(k, [xj.x, xj.y, xj.z, f32::from_bits(j as u32)]);
+            k += 1;
+        }
+    });
+    pk.finish(k);
+}
+
+/// Candidates within the support of one particle: index, squared distance, then `W` and
+/// `W'/r` from the lanes.
+#[derive(Default)]
+struct Hits {
+    /// Indices, as `f32` bits.
+    j: Vec<f32>,
+    r2: Vec<f32>,
+    w: Vec<f32>,
+    g: Vec<f32>,
+}
+
+impl Hits {
+    /// Keeps the packed candidates within the support of `xi`, eight distances at a time
+    /// and without a branch on them: the lanes inside are permuted to the end of the kept
+    /// ones ([`lanes::compress2`]). Returns how many were kept.
+    #[inline(always)]
+    fn filter(&mut self, pk: &Packed<4>, xi: &Vector3<f32>, h2: f32) -> usize {
+        let room = pk.len() + 2 * LANES;
+        if self.j.len() < room {
+            self.j.resize(room, 0.0);
+            self.r2.resize(room, 0.0);
+            self.w.resize(room, 0.0);
+            self.g.resize(room, 0.0);
+        }
+        let (js, r2s) = (&mut self.j[..room], &mut self.r2[..room]);
+        let (px, py, pz) = (Lane::splat(xi.x), Lane::splat(xi.y), Lane::splat(xi.z));
+        let h2 = Lane::splat(h2);
+        let cols = pk
+            .col(0)
+            .iter()
+            .zip(pk.col(1))
+            .zip(pk.col(2))
+            .zip(pk.col(3));
+        let mut n = 0;
+        for (((&bx, &by), &bz), bj) in cols {
+            let (dx, dy, dz) = (px - bx, py - by, pz - bz);
+            let r2 = dx * dx + dy * dy + dz * dz;
+            let mask = r2.simd_lt(h2).to_bitmask();
+            n += lanes::compress2(*bj, r2, mask, &mut js[n..], &mut r2s[n..]);
+        }
+        n
+    }
+
+    /// `W` and `W'/r` of the first `n` hits, eight at a time; returns `Σ W`.
+    #[inline(always)]
+    fn kernels(&mut self, kernel: &CubicSpline, n: usize, h2: f32) -> f32 {
+        let blocks = n.div_ceil(LANES);
+        // Padding outside the support: both kernels vanish there.
+        self.r2[n..blocks * LANES].fill(4.0 * h2);
+        let mut sum = Lane::ZERO;
+        for b in 0..blocks {
+            let at = b * LANES..(b + 1) * LANES;
+            let r2 = Lane::new(self.r2[at.clone()].try_into().expect("a lane"));
+            let w = kernel.w_lanes(r2);
+            sum += w;
+            self.w[at.clone()].copy_from_slice(w.as_array());
+            self.g[at].copy_from_slice(kernel.grad_over_r_lanes(r2).as_array());
+        }
+        lanes::sum(sum)
+    }
+}
+
 /// Density by summation (WCSPH's, the paper's eq. 5 with Akinci's boundary term), the
 /// geometry of the step (`S_i`, `1/D_i`, the moving bodies' flux, the projection's set) and
-/// the neighbour lists, in one pass over the grid.
+/// the neighbour lists, in one pass over the grid. The candidates within reach of each cell
+/// are packed once for its particles ([`crate::lanes`]); each particle keeps those within
+/// its support eight at a time ([`Hits::filter`]), evaluates their kernels eight at a time,
+/// then writes its list.
 pub(crate) fn density_geometry(
     p: &Params,
     nb: &Neighbourhood,
@@ -185,102 +308,128 @@ pub(crate) fn density_geometry(
         .zip(s.lists.par_iter_mut())
         .enumerate()
         .for_each(|(chunk, ((rho, geo), list))| {
-            list.start.clear();
-            list.j.clear();
-            list.grad.clear();
-            list.start.push(0);
-            let mut cells = nb.fluid.walk_cells();
-            let mut cached = None;
-            for (k, (rho, geo)) in rho.iter_mut().zip(geo.iter_mut()).enumerate() {
-                let i = chunk * CHUNK + k;
-                let cell = cells.cell_of(i);
-                let (fluid_block, boundary_blocks) = match &cached {
-                    Some((c, blocks)) if *c == cell => blocks,
-                    _ => {
+            DENSITY_SCRATCH.with_borrow_mut(|sc| {
+                sc.cell = None;
+                list.start.clear();
+                list.j.clear();
+                list.grad.clear();
+                list.start.push(0);
+                let mut cells = nb.fluid.walk_cells();
+                for (k, (rho, geo)) in rho.iter_mut().zip(geo.iter_mut()).enumerate() {
+                    let i = chunk * CHUNK + k;
+                    let cell = cells.cell_of(i);
+                    if sc.cell != Some(cell) {
                         let coord = nb.fluid.coord(cell);
-                        let blocks = (
-                            nb.fluid.cells_around(coord),
-                            nb.boundary.each_ref().map(|l| l.grid.cells_around(coord)),
-                        );
-                        &cached.insert((cell, blocks)).1
-                    }
-                };
-                let xi = x[i];
-                let (mut w, mut sf, mut sq, mut count) = (0.0_f32, Vector3::zeros(), 0.0, 0);
-                nb.fluid.for_each_point_in(fluid_block, |j| {
-                    let d = xi - x[j];
-                    let r2 = d.norm_squared();
-                    if r2 >= p.h2 {
-                        return;
-                    }
-                    let r = r2.sqrt();
-                    count += 1;
-                    w += p.kernel.w(r);
-                    if j != i {
-                        let g = d * p.kernel.grad_over_r(r);
-                        sf += g;
-                        sq += g.norm_squared();
-                        list.j.push(j as u32);
-                        list.grad.push([g.x, g.y, g.z]);
-                    }
-                });
-                let (mut wb, mut sb, mut flux) = (0.0_f32, Vector3::zeros(), 0.0_f32);
-                for (layer, block) in nb.boundary.iter().zip(boundary_blocks) {
-                    let moving = !layer.v.is_empty();
-                    layer.grid.for_each_point_in(block, |b| {
-                        let d = xi - layer.x[b];
-                        let r2 = d.norm_squared();
-                        if r2 >= p.h2 {
-                            return;
+                        let reach = CellReach::new(coord, p.h);
+                        let block = nb.fluid.cells_around(coord);
+                        pack_reach(nb.fluid, &block, x, &reach, &mut sc.fluid);
+                        for (layer, pk) in nb.boundary.iter().zip(&mut sc.boundary) {
+                            let block = layer.grid.cells_around(coord);
+                            pack_reach(layer.grid, &block, layer.x, &reach, pk);
                         }
-                        let r = r2.sqrt();
-                        let psi = p.rest_density * layer.volume[b];
-                        count += 1;
-                        wb += psi * p.kernel.w(r);
-                        let g = d * (psi * p.kernel.grad_over_r(r));
-                        sb += g;
-                        if moving {
-                            flux += layer.v[b].dot(&g);
+                        sc.cell = Some(cell);
+                    }
+                    let hits = &mut sc.hits;
+                    let xi = x[i];
+                    let n = hits.filter(&sc.fluid, &xi, p.h2);
+                    let w = hits.kernels(&p.kernel, n, p.h2);
+                    let mut count = n as u32;
+                    let (mut sf, mut sq) = (Vector3::zeros(), 0.0_f32);
+                    for (&j, &g) in hits.j[..n].iter().zip(&hits.g[..n]) {
+                        let j = j.to_bits();
+                        if j as usize != i {
+                            let g = (xi - x[j as usize]) * g;
+                            sf += g;
+                            sq += g.norm_squared();
+                            list.j.push(j);
+                            list.grad.push([g.x, g.y, g.z]);
                         }
-                    });
+                    }
+                    let (mut wb, mut sb, mut flux) = (0.0_f32, Vector3::zeros(), 0.0_f32);
+                    for (layer, pk) in nb.boundary.iter().zip(&sc.boundary) {
+                        if pk.is_empty() {
+                            continue;
+                        }
+                        let n = hits.filter(pk, &xi, p.h2);
+                        if n == 0 {
+                            continue;
+                        }
+                        hits.kernels(&p.kernel, n, p.h2);
+                        count += n as u32;
+                        let moving = !layer.v.is_empty();
+                        for k in 0..n {
+                            let b = hits.j[k].to_bits() as usize;
+                            let psi = p.rest_density * layer.volume[b];
+                            wb += psi * hits.w[k];
+                            let g = (xi - layer.x[b]) * (psi * hits.g[k]);
+                            sb += g;
+                            if moving {
+                                flux += layer.v[b].dot(&g);
+                            }
+                        }
+                    }
+                    list.start.push(list.j.len() as u32);
+                    let grad_sum = sf * m + sb;
+                    let d = grad_sum.norm_squared() + m * m * sq;
+                    *rho = m * w + wb;
+                    *geo = Geometry {
+                        grad_sum,
+                        factor: if d > 0.0 { 1.0 / d } else { 0.0 },
+                        body_flux: flux,
+                        interior: count >= MIN_NEIGHBOURS && *rho >= min_density,
+                    };
                 }
-                list.start.push(list.j.len() as u32);
-                let grad_sum = sf * m + sb;
-                let d = grad_sum.norm_squared() + m * m * sq;
-                *rho = m * w + wb;
-                *geo = Geometry {
-                    grad_sum,
-                    factor: if d > 0.0 { 1.0 / d } else { 0.0 },
-                    body_flux: flux,
-                    interior: count >= MIN_NEIGHBOURS && *rho >= min_density,
-                };
-            }
+            })
         });
 }
 
 /// The rate of density change of the velocity field `v`,
 /// `Dρ_i/Dt = v_i·S_i − m Σ_j v_j·∇W_ij − [Σ_b Ψ_b v_b·∇W_ib]` (2017, eq. 10), the bracket
-/// with `bodies`: the velocity changes of a solve leave the bodies' own motion out.
+/// with `bodies`: the velocity changes of a solve leave the bodies' own motion out. (The
+/// solves compute it inside their own passes; this form serves the checks against brute
+/// force.)
+#[cfg(test)]
 fn density_rate(s_lists: &Lists, v: &[Vector3<f32>], bodies: bool, rate: &mut [f32]) {
-    let Lists { p, geometry, lists } = s_lists;
-    let m = p.mass;
     rate.par_chunks_mut(CHUNK)
-        .zip(lists.par_iter())
+        .zip(s_lists.lists.par_iter())
         .enumerate()
         .for_each(|(chunk, (rate, list))| {
             for (k, r) in rate.iter_mut().enumerate() {
-                let i = chunk * CHUNK + k;
-                let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
-                let mut acc = 0.0_f32;
-                for (&j, g) in list.j[a..b].iter().zip(&list.grad[a..b]) {
-                    let vj = v[j as usize];
-                    acc += vj.x * g[0] + vj.y * g[1] + vj.z * g[2];
-                }
-                let geo = &geometry[i];
-                let flux = if bodies { geo.body_flux } else { 0.0 };
-                *r = v[i].dot(&geo.grad_sum) - m * acc - flux;
+                *r = s_lists.rate_at(list, chunk * CHUNK + k, k, v, bodies);
             }
         });
+}
+
+/// CG's product `q = A d` from the velocity change `dv` of the pressures `d`,
+/// `q_i = −(Dρ_i/Dt)(dv)/Δt` on the active set and 0 elsewhere, with `Σ_i d_i q_i`, in one
+/// pass, added per fixed chunk in chunk order: the same total whatever the threads.
+fn product(
+    s_lists: &Lists,
+    dv: &[Vector3<f32>],
+    active: &[bool],
+    d: &[f32],
+    dt: f32,
+    q: &mut [f32],
+) -> f64 {
+    let parts: Vec<f64> = q
+        .par_chunks_mut(CHUNK)
+        .zip(s_lists.lists.par_iter())
+        .enumerate()
+        .map(|(chunk, (q, list))| {
+            let mut dq = 0.0_f64;
+            for (k, q) in q.iter_mut().enumerate() {
+                let i = chunk * CHUNK + k;
+                *q = if active[i] {
+                    -s_lists.rate_at(list, i, k, dv, false) / dt
+                } else {
+                    0.0
+                };
+                dq += (d[i] * *q) as f64;
+            }
+            dq
+        })
+        .collect();
+    parts.into_iter().sum()
 }
 
 /// The velocity change of the pressures `k`, `Δv_i = −Δt (k_i S_i + m Σ_j k_j ∇W_ij)`
@@ -295,14 +444,26 @@ fn pressure_velocity(s_lists: &Lists, kappa: &[f32], dt: f32, dv: &mut [Vector3<
             for (k, d) in dv.iter_mut().enumerate() {
                 let i = chunk * CHUNK + k;
                 let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
-                let mut acc = [0.0_f32; 3];
-                for (&j, g) in list.j[a..b].iter().zip(&list.grad[a..b]) {
-                    let kj = kappa[j as usize];
-                    acc[0] += kj * g[0];
-                    acc[1] += kj * g[1];
-                    acc[2] += kj * g[2];
+                // Two sets of sums, over even and odd entries, to halve the chains of
+                // dependent additions; added in a fixed order.
+                let mut acc = [[0.0_f32; 3]; 2];
+                let (j, g) = (&list.j[a..b], &list.grad[a..b]);
+                for (j, g) in j.chunks_exact(2).zip(g.chunks_exact(2)) {
+                    for (acc, (&j, g)) in acc.iter_mut().zip(j.iter().zip(g)) {
+                        let kj = kappa[j as usize];
+                        acc[0] += kj * g[0];
+                        acc[1] += kj * g[1];
+                        acc[2] += kj * g[2];
+                    }
                 }
-                let sum = Vector3::new(acc[0], acc[1], acc[2]);
+                if let (Some(&j), Some(g)) = (j.chunks_exact(2).remainder().first(), g.last()) {
+                    let kj = kappa[j as usize];
+                    acc[0][0] += kj * g[0];
+                    acc[0][1] += kj * g[1];
+                    acc[0][2] += kj * g[2];
+                }
+                let [e, o] = acc;
+                let sum = Vector3::new(e[0] + o[0], e[1] + o[1], e[2] + o[2]);
                 *d = -(geometry[i].grad_sum * kappa[i] + sum * m) * dt;
             }
         });
@@ -315,14 +476,41 @@ struct Lists<'a> {
     lists: &'a [ChunkList],
 }
 
-/// `Σ_i f(i)` over the fluid, added per fixed chunk in chunk order: the same total whatever
-/// the threads.
-fn sum_over(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
-    let parts: Vec<f64> = (0..n.div_ceil(CHUNK))
-        .into_par_iter()
-        .map(|c| (c * CHUNK..((c + 1) * CHUNK).min(n)).map(&f).sum())
-        .collect();
-    parts.into_iter().sum()
+impl Lists<'_> {
+    /// `Dρ_i/Dt` of `v` at particle `i`, the `k`-th of its chunk's `list`
+    /// ([`density_rate`]).
+    #[inline(always)]
+    fn rate_at(
+        &self,
+        list: &ChunkList,
+        i: usize,
+        k: usize,
+        v: &[Vector3<f32>],
+        bodies: bool,
+    ) -> f32 {
+        let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
+        // Four sums, over the entries by their place modulo 4, to cut the chain of dependent
+        // additions; added in a fixed order.
+        let term = |j: u32, g: &[f32; 3]| {
+            let vj = v[j as usize];
+            vj.x * g[0] + vj.y * g[1] + vj.z * g[2]
+        };
+        let (j, g) = (&list.j[a..b], &list.grad[a..b]);
+        let mut acc = [0.0_f32; 4];
+        for (j, g) in j.chunks_exact(4).zip(g.chunks_exact(4)) {
+            for (acc, (&j, g)) in acc.iter_mut().zip(j.iter().zip(g)) {
+                *acc += term(j, g);
+            }
+        }
+        let rest = j.len() / 4 * 4;
+        for (acc, (&j, g)) in acc.iter_mut().zip(j[rest..].iter().zip(&g[rest..])) {
+            *acc += term(j, g);
+        }
+        let acc = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+        let geo = &self.geometry[i];
+        let flux = if bodies { geo.body_flux } else { 0.0 };
+        v[i].dot(&geo.grad_sum) - self.p.mass * acc - flux
+    }
 }
 
 /// Which constraint a solve enforces.
@@ -370,7 +558,7 @@ pub(crate) fn solve(
     let Scratch {
         geometry,
         direction,
-        product,
+        product: product_q,
         residual,
         active,
         drift,
@@ -384,80 +572,94 @@ pub(crate) fn solve(
             drift
         }
     };
+    let geometry: &[Geometry] = geometry;
     let ctx = Lists { p, geometry, lists };
-    let error = |r: &[f32]| {
-        sum_over(n, |i| {
-            let e = r[i] * dt2;
-            (if divergence { e.abs() } else { e.max(0.0) }) as f64
-        }) * scale
+    let error_of = |r: f32| {
+        let e = r * dt2;
+        if divergence { e.abs() } else { e.max(0.0) }
     };
     let mut iterations = 0;
     for round in 0..ROUNDS {
-        density_rate(&ctx, f.v, true, product);
-        // The right-hand side, the active set and the first search direction z = r/D.
-        let (rate, density) = (&*product, f.density);
-        residual
-            .par_iter_mut()
-            .zip(active.par_iter_mut())
-            .zip(direction.par_iter_mut())
+        // The right-hand side from the rate of density change of the velocities, the
+        // active set and the first search direction z = r/D, with the error and `r·z`, in
+        // one pass.
+        let (v, density, pressure_now) = (&*f.v, f.density, &*pressure);
+        let parts: Vec<(f64, f64)> = residual
+            .par_chunks_mut(CHUNK)
+            .zip(active.par_chunks_mut(CHUNK))
+            .zip(direction.par_chunks_mut(CHUNK))
+            .zip(lists.par_iter())
             .enumerate()
-            .with_min_len(MIN_CHUNK)
-            .for_each(|(i, ((r, active), d))| {
-                let e = if divergence {
-                    dt * rate[i]
-                } else {
-                    density[i] - rho0 + dt * rate[i]
-                };
-                *active = match (divergence, round) {
-                    (true, 0) => geometry[i].interior,
-                    (true, _) => *active,
-                    (false, 0) => e > 0.0 || pressure[i] > 0.0,
-                    (false, _) => *active || e > 0.0,
-                };
-                *r = if *active { e / dt2 } else { 0.0 };
-                *d = *r * geometry[i].factor;
-            });
-        if (error(residual) <= tolerance as f64 && iterations >= min_iterations)
+            .map(|(chunk, (((r, active), d), list))| {
+                let (mut err, mut rz) = (0.0_f64, 0.0_f64);
+                for (k, ((r, active), d)) in r.iter_mut().zip(active).zip(d).enumerate() {
+                    let i = chunk * CHUNK + k;
+                    let rate = ctx.rate_at(list, i, k, v, true);
+                    let e = if divergence {
+                        dt * rate
+                    } else {
+                        density[i] - rho0 + dt * rate
+                    };
+                    *active = match (divergence, round) {
+                        (true, 0) => geometry[i].interior,
+                        (true, _) => *active,
+                        (false, 0) => e > 0.0 || pressure_now[i] > 0.0,
+                        (false, _) => *active || e > 0.0,
+                    };
+                    *r = if *active { e / dt2 } else { 0.0 };
+                    *d = *r * geometry[i].factor;
+                    err += error_of(*r) as f64;
+                    rz += (*r * *r * geometry[i].factor) as f64;
+                }
+                (err, rz)
+            })
+            .collect();
+        let (err, mut rz) = parts
+            .into_iter()
+            .fold((0.0, 0.0), |(e, z), (pe, pz)| (e + pe, z + pz));
+        if (err * scale <= tolerance as f64 && iterations >= min_iterations)
             || (round > 0 && iterations >= max_iterations)
         {
             break;
         }
-        let mut rz = sum_over(n, |i| {
-            (residual[i] * residual[i] * geometry[i].factor) as f64
-        });
         while iterations < max_iterations && rz > 0.0 {
             // q = A d: the velocity change of the pressures d, then its density change.
             pressure_velocity(&ctx, direction, dt, f.dv);
-            density_rate(&ctx, f.dv, false, product);
-            product
-                .par_iter_mut()
-                .zip(active.par_iter())
-                .with_min_len(MIN_CHUNK)
-                .for_each(|(q, &a)| *q = if a { -*q / dt } else { 0.0 });
-            let (d, q) = (&*direction, &*product);
-            let dq = sum_over(n, |i| (d[i] * q[i]) as f64);
+            let dq = product(&ctx, f.dv, active, direction, dt, product_q);
             if dq <= 0.0 {
                 break;
             }
             let alpha = (rz / dq) as f32;
-            f.v.par_iter_mut()
-                .zip(pressure.par_iter_mut())
-                .zip(residual.par_iter_mut())
-                .enumerate()
-                .with_min_len(MIN_CHUNK)
-                .for_each(|(i, ((v, k), r))| {
-                    *v += f.dv[i] * alpha;
-                    *k += alpha * d[i];
-                    *r -= alpha * q[i];
-                });
+            // The update, with the error and `r·z` of the new residual in the same pass.
+            let (d, q, factor) = (&*direction, &*product_q, geometry);
+            let parts: Vec<(f64, f64)> =
+                f.v.par_chunks_mut(CHUNK)
+                    .zip(pressure.par_chunks_mut(CHUNK))
+                    .zip(residual.par_chunks_mut(CHUNK))
+                    .enumerate()
+                    .map(|(chunk, ((v, k), r))| {
+                        let (mut err, mut rz) = (0.0_f64, 0.0_f64);
+                        for (o, ((v, k), r)) in v.iter_mut().zip(k).zip(r).enumerate() {
+                            let i = chunk * CHUNK + o;
+                            *v += f.dv[i] * alpha;
+                            *k += alpha * d[i];
+                            *r -= alpha * q[i];
+                            err += error_of(*r) as f64;
+                            rz += (*r * *r * factor[i].factor) as f64;
+                        }
+                        (err, rz)
+                    })
+                    .collect();
+            let (err, rz_next) = parts
+                .into_iter()
+                .fold((0.0, 0.0), |(e, z), (pe, pz)| (e + pe, z + pz));
             iterations += 1;
-            if (error(residual) <= tolerance as f64 && iterations >= min_iterations)
+            if (err * scale <= tolerance as f64 && iterations >= min_iterations)
                 || iterations >= max_iterations
             {
                 break;
             }
             let r = &*residual;
-            let rz_next = sum_over(n, |i| (r[i] * r[i] * geometry[i].factor) as f64);
             let beta = (rz_next / rz) as f32;
             rz = rz_next;
             direction

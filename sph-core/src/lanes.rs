@@ -133,6 +133,61 @@ impl CellReach {
     }
 }
 
+/// For each of the 256 masks of eight lanes, the lanes whose bit is set, in lane order.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+const COMPRESS: [[u32; LANES]; 256] = {
+    let mut table = [[0; LANES]; 256];
+    let mut mask = 0;
+    while mask < 256 {
+        let (mut lane, mut k) = (0, 0);
+        while lane < LANES {
+            if mask & (1 << lane) != 0 {
+                table[mask][k] = lane as u32;
+                k += 1;
+            }
+            lane += 1;
+        }
+        mask += 1;
+    }
+    table
+};
+
+/// Writes the lanes of `a` and of `b` whose bit is set in `mask` (bit `l` for lane `l`) to
+/// the front of `out_a` and `out_b`, in lane order, and returns how many. Both outputs must
+/// hold at least [`LANES`] values; all of the first [`LANES`] may be overwritten. One
+/// permutation a lane where the target has AVX2, a branch-free loop where it does not.
+#[inline(always)]
+pub fn compress2(a: Lane, b: Lane, mask: u32, out_a: &mut [f32], out_b: &mut [f32]) -> usize {
+    let mask = mask as usize & 0xff;
+    let (out_a, out_b) = (&mut out_a[..LANES], &mut out_b[..LANES]);
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    {
+        use std::arch::x86_64::*;
+        let perm: __m256i = bytemuck::cast(COMPRESS[mask]);
+        // SAFETY: AVX2 is enabled at compile time (the `cfg` above); the permutation only
+        // moves lanes between registers.
+        let (a, b) = unsafe {
+            (
+                _mm256_permutevar8x32_ps(bytemuck::cast(a), perm),
+                _mm256_permutevar8x32_ps(bytemuck::cast(b), perm),
+            )
+        };
+        out_a.copy_from_slice(&bytemuck::cast::<__m256, [f32; LANES]>(a));
+        out_b.copy_from_slice(&bytemuck::cast::<__m256, [f32; LANES]>(b));
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    {
+        let (a, b) = (a.as_array(), b.as_array());
+        let mut n = 0;
+        for l in 0..LANES {
+            out_a[n] = a[l];
+            out_b[n] = b[l];
+            n += (mask >> l) & 1;
+        }
+    }
+    mask.count_ones() as usize
+}
+
 /// The sum of the lanes, in lane order.
 #[inline(always)]
 pub fn sum(acc: Lane) -> f32 {
@@ -142,6 +197,24 @@ pub fn sum(acc: Lane) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn compress_keeps_the_masked_lanes_in_order() {
+        let a = Lane::new(std::array::from_fn(|l| l as f32));
+        let b = Lane::new(std::array::from_fn(|l| 10.0 + l as f32));
+        for mask in 0..256_u32 {
+            let (mut out_a, mut out_b) = ([-1.0; LANES + 2], [-1.0; LANES + 2]);
+            let n = compress2(a, b, mask, &mut out_a, &mut out_b);
+            let kept: Vec<f32> = (0..LANES)
+                .filter(|l| mask & (1 << l) != 0)
+                .map(|l| l as f32)
+                .collect();
+            assert_eq!(n, kept.len());
+            assert_eq!(&out_a[..n], &kept[..]);
+            assert!(out_b[..n].iter().zip(&kept).all(|(b, a)| *b == a + 10.0));
+            assert_eq!(out_a[LANES..], [-1.0, -1.0]);
+        }
+    }
 
     #[test]
     fn packing_pads_with_far_points_and_zeros() {
