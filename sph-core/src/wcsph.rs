@@ -266,7 +266,7 @@ fn pack_forces(
 }
 
 /// The fluid part of particle `i`'s acceleration over packed candidates (see
-/// [`accelerations`]); the same operations, in the same order, as the scalar pair term.
+/// [`accelerations`]).
 #[inline]
 #[allow(clippy::too_many_arguments)]
 fn fluid_acceleration(
@@ -299,7 +299,9 @@ fn fluid_acceleration(
         let r2 = dx * dx + dy * dy + dz * dz;
         let g = p.kernel.grad_over_r_lanes(r2);
         let vx = (vx_i - bvx) * dx + (vy_i - bvy) * dy + (vz_i - bvz) * dz;
-        let pi = -(visc / (rho_i + brho)) * vx / (r2 + eps);
+        // One division: `ν_ij/(|x_ij|² + ε) = visc/((ρ_i + ρ_j)(|x_ij|² + ε))`, still
+        // symmetric in `i` and `j`.
+        let pi = -visc * vx / ((rho_i + brho) * (r2 + eps));
         let s = pr_i + bpr + vx.simd_lt(Lane::ZERO).bitselect(pi, Lane::ZERO);
         let f = mass * s;
         ax -= dx * g * f;
