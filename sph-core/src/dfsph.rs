@@ -53,8 +53,11 @@
 //!
 //! Each step builds per-particle lists of fluid neighbours with their `∇W_ij`, so the
 //! solves' two gathers per iteration read one index and one stored gradient per neighbour
-//! rather than searching the grid. Every pass gathers, like WCSPH's: results do not depend
-//! on the number of threads, and the solvers' sums are added per fixed chunk, in chunk order.
+//! rather than searching the grid, and so does the fluid part of the force pass before them
+//! ([`add_fluid_forces`]: 30.4 s for `sph bench --solver dfsph --duration 1` against 34.5 and
+//! 35.2 s through the grid's lane pass, alternating, 2026-12-17). Every pass gathers, like
+//! WCSPH's: results do not depend on the number of threads, and the solvers' sums are added
+//! per fixed chunk, in chunk order.
 //! The pass that builds the lists packs the candidates within reach of each cell once (as
 //! [`crate::lanes`] does); each particle keeps those inside its support eight at a time with
 //! a lane permutation ([`lanes::compress2`]) and evaluates the kept kernels eight at a time.
@@ -465,6 +468,48 @@ fn pressure_velocity(s_lists: &Lists, kappa: &[f32], dt: f32, dv: &mut [Vector3<
                 let [e, o] = acc;
                 let sum = Vector3::new(e[0] + o[0], e[1] + o[1], e[2] + o[2]);
                 *d = -(geometry[i].grad_sum * kappa[i] + sum * m) * dt;
+            }
+        });
+}
+
+/// The fluid pairs' part of WCSPH's force pass ([`crate::wcsph::accelerations`]: the
+/// pressure terms `p/ρ²`, here the warm start, and Monaghan's viscosity), over the step's
+/// neighbour lists instead of the grid, added to `acc`. The same pair term with the same
+/// stored `∇W_ij`, so it stays antisymmetric; it visits the about 28 neighbours of a particle
+/// instead of the about 160 candidates a lane pass packs, and needs no kernel evaluation.
+pub(crate) fn add_fluid_forces(
+    p: &Params,
+    s: &Scratch,
+    x: &[Vector3<f32>],
+    v: &[Vector3<f32>],
+    density: &[f32],
+    pressure_term: &[f32],
+    acc: &mut [Vector3<f32>],
+) {
+    let visc = 2.0 * p.alpha * p.h * p.speed_of_sound;
+    let eps = 0.01 * p.h2;
+    acc.par_chunks_mut(CHUNK)
+        .zip(s.lists.par_iter())
+        .enumerate()
+        .for_each(|(chunk, (acc, list))| {
+            for (k, out) in acc.iter_mut().enumerate() {
+                let i = chunk * CHUNK + k;
+                let (xi, vi, rho_i, pr_i) = (x[i], v[i], density[i], pressure_term[i]);
+                let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
+                let mut f = [0.0_f32; 3];
+                for (&j, g) in list.j[a..b].iter().zip(&list.grad[a..b]) {
+                    let j = j as usize;
+                    let d = xi - x[j];
+                    let r2 = d.norm_squared();
+                    // Only approaching pairs are damped: `min(v_ij·x_ij, 0)`.
+                    let vx = (vi - v[j]).dot(&d).min(0.0);
+                    let pi = -visc * vx / ((rho_i + density[j]) * (r2 + eps));
+                    let s = p.mass * (pr_i + pressure_term[j] + pi);
+                    f[0] -= g[0] * s;
+                    f[1] -= g[1] * s;
+                    f[2] -= g[2] * s;
+                }
+                *out += Vector3::from(f);
             }
         });
 }

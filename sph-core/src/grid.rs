@@ -698,7 +698,7 @@ impl Permutation<'_> {
 
 /// The non-empty cells of one grid around a cell, from [`Grid::cells_around`]; dereferences
 /// to their indices.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Default)]
 pub struct CellBlock {
     cells: [u32; 27],
     len: u8,

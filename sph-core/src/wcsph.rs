@@ -209,10 +209,15 @@ fn pack_forces(
     density: &[f32],
     pressure_term: &[f32],
     cell: usize,
+    fluid: bool,
     pk: &mut ForceScratch,
 ) {
     let coord = nb.fluid.coord(cell);
-    let fluid_cells = nb.fluid.cells_around(coord);
+    let fluid_cells = if fluid {
+        nb.fluid.cells_around(coord)
+    } else {
+        CellBlock::default()
+    };
     pk.fluid.start(nb.fluid.count_points_in(&fluid_cells));
     let reach = CellReach::new(coord, p.h);
     let mut k = 0;
@@ -361,6 +366,9 @@ fn boundary_acceleration(
 /// negation of the `i → j` term, so momentum is conserved to round-off. (A particle's own
 /// term, and that of any pair at distance 0, vanishes: `∇W(0) = 0`.)
 ///
+/// Without `fluid`, the fluid pairs are left out (DFSPH adds them from its neighbour lists,
+/// [`crate::dfsph::add_fluid_forces`]).
+///
 /// Returns the largest acceleration and the largest velocity norm met, for the time step.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn accelerations(
@@ -370,6 +378,7 @@ pub(crate) fn accelerations(
     v: &[Vector3<f32>],
     density: &[f32],
     pressure_term: &[f32],
+    fluid: bool,
     acceleration: &mut [Vector3<f32>],
 ) -> (f32, f32) {
     let visc = 2.0 * p.alpha * p.h * p.speed_of_sound;
@@ -386,7 +395,7 @@ pub(crate) fn accelerations(
                     let i = chunk * CHUNK + k;
                     let cell = cells.cell_of(i);
                     if pk.cell != Some(cell) {
-                        pack_forces(p, nb, x, v, density, pressure_term, cell, pk);
+                        pack_forces(p, nb, x, v, density, pressure_term, cell, fluid, pk);
                     }
                     let (xi, vi, rho_i, pr_i) = (x[i], v[i], density[i], pressure_term[i]);
                     let mut a = fluid_acceleration(p, visc, eps, &xi, &vi, rho_i, pr_i, &pk.fluid);

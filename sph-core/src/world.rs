@@ -608,6 +608,7 @@ impl World {
             &self.velocities,
             &self.densities,
             &self.pressure_terms,
+            true,
             &mut self.accelerations,
         );
         if self.boundary.has_movable() {
@@ -689,6 +690,16 @@ impl World {
         wcsph::accelerations(
             p,
             &nb,
+            x,
+            v,
+            &self.densities,
+            &self.pressure_terms,
+            false,
+            &mut self.accelerations,
+        );
+        dfsph::add_fluid_forces(
+            p,
+            solve,
             x,
             v,
             &self.densities,
@@ -1045,6 +1056,7 @@ mod tests {
             &w.velocities,
             &rho,
             &pr,
+            true,
             &mut acc,
         );
 
@@ -1227,6 +1239,37 @@ mod tests {
         }
         // The central difference's own error is O(ε²·v²/h²) ≈ 1e-4 relative here.
         assert!(worst < 1e-2, "rate off by {worst}");
+    }
+
+    /// DFSPH's force pass, with the fluid pairs taken from its neighbour lists, against the
+    /// grid's lane pass over every candidate (itself checked against brute force above):
+    /// pressure terms and viscosity, with the disordered world's approaching and receding
+    /// pairs, equal to `f32` round-off.
+    #[test]
+    fn dfsph_force_pass_over_the_lists_matches_the_grid_pass() {
+        let (w, rho, s) = dfsph_world();
+        let n = w.positions.len();
+        let pr: Vec<f32> = (0..n).map(|i| 1e-3 * ((i * 7919) % 13) as f32).collect();
+        let nb = neighbourhood(&w.grid, &w.boundary);
+        let (x, v) = (&w.positions, &w.velocities);
+        let mut grid = vec![Vector3::zeros(); n];
+        wcsph::accelerations(&w.params, &nb, x, v, &rho, &pr, true, &mut grid);
+        let mut lists = vec![Vector3::zeros(); n];
+        wcsph::accelerations(&w.params, &nb, x, v, &rho, &pr, false, &mut lists);
+        dfsph::add_fluid_forces(&w.params, &s, x, v, &rho, &pr, &mut lists);
+        let mut moved = 0;
+        for i in 0..n {
+            let err = (lists[i] - grid[i]).norm();
+            assert!(
+                err < 1e-4 * grid[i].norm().max(1.0),
+                "a[{i}] {:?} against {:?}",
+                lists[i],
+                grid[i]
+            );
+            moved += usize::from((grid[i] - w.params.gravity).norm() > 1.0);
+        }
+        // The fluid pairs matter in the comparison: most particles feel more than gravity.
+        assert!(moved > n / 2, "{moved} of {n}");
     }
 
     /// DFSPH's pressure velocity change through the neighbour lists against the brute-force
