@@ -6,8 +6,9 @@ use crate::config::{DiffuseConfig, KindParams};
 use crate::fluid::{FluidState, Obstacles};
 use crate::particles::{DiffuseParticles, Fate, Kind};
 use rayon::prelude::*;
+use sph_core::CubicSpline;
 use sph_core::grid::{CellCoord, cell_coord};
-use sph_core::lanes::{self, CellReach, Lane, Packed};
+use sph_core::lanes::{self, CellReach, GridColumns, Lane, Packed};
 use sph_core::nalgebra::Vector3;
 use std::cell::RefCell;
 
@@ -57,36 +58,27 @@ fn hits_obstacle(obstacles: &Obstacles, a: &Vector3<f32>, b: &Vector3<f32>, r: f
 /// fluid neighbourhood once for all its particles.
 const CHUNK: usize = 512;
 
-thread_local! {
-    /// Fluid candidates (position, velocity) around one cell, and that cell.
-    static SCRATCH: RefCell<(Packed<6>, Option<CellCoord>)> = RefCell::default();
+/// The fluid in its grid's order, column by column (position, velocity), kept from step to
+/// step by the caller of [`advect`] so that the pass allocates nothing once warm.
+#[derive(Clone, Debug, Default)]
+pub struct Scratch {
+    fluid: GridColumns<6>,
 }
 
-/// Packs the fluid particles that may lie within `h` of the cell `coord`.
-fn pack_fluid_around(fluid: &FluidState, coord: CellCoord, pk: &mut Packed<6>) {
-    let h = fluid.kernel.support_radius();
-    let grid = fluid.grid;
-    let cells = grid.cells_around(coord);
-    pk.start(grid.count_points_in(&cells));
-    let reach = CellReach::new(coord, h);
-    let mut k = 0;
-    grid.for_each_point_in(&cells, |j| {
-        let xj = fluid.positions[j];
-        if reach.holds(&xj) {
-            let vj = fluid.velocities[j];
-            pk.set(k, [xj.x, xj.y, xj.z, vj.x, vj.y, vj.z]);
-            k += 1;
-        }
-    });
-    pk.finish(k);
+thread_local! {
+    /// Fluid candidates (position, velocity) around one cell, and that cell.
+    static PACKED: RefCell<(Packed<6>, Option<CellCoord>)> = RefCell::default();
 }
 
 /// The number of fluid particles within `h` of `x`, `Σ W` and `Σ W v_f` over them, from the
-/// packed candidates.
+/// packed candidates: every candidate's kernel is evaluated, eight at a time (about a
+/// quarter are neighbours, but keeping only those first by a lane permutation, as the DFSPH
+/// density pass does, made the pass a fifth slower here: it has four columns to move and
+/// only a kernel to save).
 #[inline]
-fn fluid_sums(fluid: &FluidState, x: &Vector3<f32>, pk: &Packed<6>) -> (u32, f32, Vector3<f32>) {
+fn fluid_sums(kernel: &CubicSpline, x: &Vector3<f32>, pk: &Packed<6>) -> (u32, f32, Vector3<f32>) {
     let (px, py, pz) = (Lane::splat(x.x), Lane::splat(x.y), Lane::splat(x.z));
-    let h2 = Lane::splat(fluid.kernel.support_radius_squared());
+    let h2 = Lane::splat(kernel.support_radius_squared());
     let (mut n, mut sw) = (Lane::ZERO, Lane::ZERO);
     let (mut svx, mut svy, mut svz) = (Lane::ZERO, Lane::ZERO, Lane::ZERO);
     let cols = pk
@@ -100,7 +92,7 @@ fn fluid_sums(fluid: &FluidState, x: &Vector3<f32>, pk: &Packed<6>) -> (u32, f32
     for (((((&bx, &by), &bz), &bvx), &bvy), &bvz) in cols {
         let (dx, dy, dz) = (px - bx, py - by, pz - bz);
         let r2 = dx * dx + dy * dy + dz * dz;
-        let w = fluid.kernel.w_lanes(r2);
+        let w = kernel.w_lanes(r2);
         n += r2.simd_lt(h2).bitselect(Lane::ONE, Lane::ZERO);
         sw += w;
         svx += w * bvx;
@@ -127,7 +119,14 @@ pub fn advect(
     fluid: &FluidState,
     config: &DiffuseConfig,
     dt: f32,
+    scratch: &mut Scratch,
 ) {
+    let h = fluid.kernel.support_radius();
+    scratch.fluid.gather(fluid.grid, |i| {
+        let (x, v) = (fluid.positions[i], fluid.velocities[i]);
+        [x.x, x.y, x.z, v.x, v.y, v.z]
+    });
+    let columns = &scratch.fluid;
     let (lo, hi) = (
         Vector3::from(fluid.domain.min),
         Vector3::from(fluid.domain.max),
@@ -142,16 +141,17 @@ pub fn advect(
         .zip(kind.par_chunks_mut(CHUNK))
         .zip(fate.par_chunks_mut(CHUNK))
         .for_each(|((((x, v), life), kind), fate)| {
-            SCRATCH.with_borrow_mut(|(pk, packed)| {
+            PACKED.with_borrow_mut(|(pk, packed)| {
                 *packed = None;
                 let rows = x.iter_mut().zip(v).zip(life).zip(kind).zip(fate);
                 for ((((x, v), life), kind), fate) in rows {
                     let coord = cell_coord(x, inv_h);
                     if *packed != Some(coord) {
-                        pack_fluid_around(fluid, coord, pk);
+                        let cells = fluid.grid.cells_around(coord);
+                        columns.pack_reach(fluid.grid, &cells, &CellReach::new(coord, h), pk);
                         *packed = Some(coord);
                     }
-                    let (n, sum_w, sum_wv) = fluid_sums(fluid, x, pk);
+                    let (n, sum_w, sum_wv) = fluid_sums(&fluid.kernel, x, pk);
                     let k = if config.coupling {
                         classify(n, config.neighbours)
                     } else {

@@ -80,7 +80,9 @@ pub struct DiffuseSystem {
     steps: u64,
     two_way_grid: Option<sph_core::Grid>,
     two_way_counts: Vec<u32>,
-    sort_keys: Vec<(u64, u32)>,
+    sort_keys: Vec<u64>,
+    advection: advection::Scratch,
+    sort_spare: Vec<u64>,
 }
 
 impl DiffuseSystem {
@@ -96,6 +98,8 @@ impl DiffuseSystem {
             two_way_grid: None,
             two_way_counts: Vec::new(),
             sort_keys: Vec::new(),
+            advection: Default::default(),
+            sort_spare: Vec::new(),
         })
     }
 
@@ -240,9 +244,18 @@ impl DiffuseSystem {
         }
         let generated = Instant::now();
         stats.generation = generated - start;
-        self.particles
-            .sort_by_cell(fluid.kernel.support_radius(), &mut self.sort_keys);
-        advection::advect(&mut self.particles, fluid, &self.config, dt);
+        self.particles.sort_by_cell(
+            fluid.kernel.support_radius(),
+            &mut self.sort_keys,
+            &mut self.sort_spare,
+        );
+        advection::advect(
+            &mut self.particles,
+            fluid,
+            &self.config,
+            dt,
+            &mut self.advection,
+        );
         stats.removed = self.particles.compact();
         stats.live = self.counts();
         let advected = Instant::now();

@@ -155,27 +155,54 @@ impl DiffuseParticles {
 
     /// Re-orders the particles along the Z-order curve of cells of edge `h`, so that particles
     /// close in space are close in memory and their fluid neighbours are read from cache
-    /// (it took a sixth off the advection of 59,000 particles, sort included). `keys` is kept
-    /// by the caller; the columns are permuted one at a time, so 10⁶ particles peak below
-    /// 64 MB. Skipped if the particles span more than 2²¹ cells on an axis.
-    pub(crate) fn sort_by_cell(&mut self, h: f32, keys: &mut Vec<(u64, u32)>) {
+    /// (it took a sixth off the advection of 59,000 particles, sort included). Each key holds
+    /// the cell's Morton code above the particle's index; an LSD radix sort, 11 bits a pass,
+    /// orders them by code and, being stable, by index among equal codes, so the order is the
+    /// same for any thread count. `keys` and `spare` are kept by the caller; the columns are
+    /// permuted one at a time, so 10⁶ particles peak below 64 MB. Skipped if the particles'
+    /// cells need more than 32 bits of code (2¹⁰ cells or more on an axis).
+    pub(crate) fn sort_by_cell(&mut self, h: f32, keys: &mut Vec<u64>, spare: &mut Vec<u64>) {
         use rayon::prelude::*;
         use sph_core::grid::{cell_bounds, cell_coord, morton96};
+        const DIGIT: u32 = 11;
         let inv = 1.0 / h;
         let (min, max) = cell_bounds(&self.positions, inv);
-        if (0..3).any(|a| (max[a] as i64 - min[a] as i64) >= 1 << 21) {
+        let extent = (0..3)
+            .map(|a| (max[a] as i64 - min[a] as i64).max(0) as u64)
+            .max()
+            .unwrap_or(0);
+        let code_bits = 3 * (u64::BITS - extent.leading_zeros());
+        if self.len() > u32::MAX as usize || code_bits > 32 {
             return;
         }
         keys.clear();
         keys.par_extend(self.positions.par_iter().enumerate().map(|(i, x)| {
             let c = cell_coord(x, inv);
             let off = |a: usize| (c[a] - min[a]) as u32;
-            // Offsets below 2²¹: the 96-bit code fits in its low 63 bits.
-            (morton96(off(0), off(1), off(2)) as u64, i as u32)
+            ((morton96(off(0), off(1), off(2)) as u64) << 32) | i as u64
         }));
-        keys.par_sort_unstable();
-        fn permute<T: Copy + Send + Sync>(v: &mut Vec<T>, keys: &[(u64, u32)]) {
-            let sorted: Vec<T> = keys.par_iter().map(|&(_, i)| v[i as usize]).collect();
+        spare.resize(keys.len(), 0);
+        let mut shift = 32;
+        while shift < 32 + code_bits {
+            let digit = |k: u64| ((k >> shift) & ((1 << DIGIT) - 1)) as usize;
+            let mut start = [0u32; 1 << DIGIT];
+            for &k in keys.iter() {
+                start[digit(k)] += 1;
+            }
+            let mut at = 0;
+            for s in &mut start {
+                (*s, at) = (at, at + *s);
+            }
+            for &k in keys.iter() {
+                let d = digit(k);
+                spare[start[d] as usize] = k;
+                start[d] += 1;
+            }
+            std::mem::swap(keys, spare);
+            shift += DIGIT;
+        }
+        fn permute<T: Copy + Send + Sync>(v: &mut Vec<T>, keys: &[u64]) {
+            let sorted: Vec<T> = keys.par_iter().map(|&k| v[k as u32 as usize]).collect();
             *v = sorted;
         }
         permute(&mut self.positions, keys);
@@ -198,6 +225,67 @@ impl DiffuseParticles {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A small deterministic scatter of points in `[0, side)³`.
+    fn scattered(n: usize, side: f32) -> DiffuseParticles {
+        let mut p = DiffuseParticles::default();
+        let mut s = 12345_u32;
+        let mut next = || {
+            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (s >> 8) as f32 / (1 << 24) as f32 * side
+        };
+        for i in 0..n {
+            let x = Vector3::new(next(), next(), next());
+            p.push(x, Vector3::new(i as f32, 0.0, 0.0), i as f32, Kind::Foam);
+        }
+        p
+    }
+
+    #[test]
+    fn sorting_by_cell_orders_the_cells_along_the_curve_and_keeps_every_particle() {
+        use sph_core::grid::{cell_coord, morton96};
+        let h = 0.1;
+        let mut p = scattered(5000, 3.0);
+        let (mut keys, mut spare) = (Vec::new(), Vec::new());
+        p.sort_by_cell(h, &mut keys, &mut spare);
+        // The velocity's x carries the original index: every particle is there once, with
+        // its own columns.
+        let mut seen: Vec<usize> = p.velocities().iter().map(|v| v.x as usize).collect();
+        assert!(
+            p.lifetimes()
+                .iter()
+                .zip(&seen)
+                .all(|(&t, &i)| t == i as f32)
+        );
+        let codes: Vec<u128> = p
+            .positions()
+            .iter()
+            .map(|x| {
+                let c = cell_coord(x, 1.0 / h);
+                morton96(c[0] as u32, c[1] as u32, c[2] as u32)
+            })
+            .collect();
+        for k in 1..codes.len() {
+            assert!(codes[k - 1] <= codes[k], "cells out of order at {k}");
+            if codes[k - 1] == codes[k] {
+                assert!(
+                    seen[k - 1] < seen[k],
+                    "a cell's particles out of order at {k}"
+                );
+            }
+        }
+        seen.sort();
+        assert!(seen.iter().enumerate().all(|(k, &i)| k == i));
+    }
+
+    #[test]
+    fn sorting_is_skipped_when_the_cells_need_more_than_32_bits() {
+        // 2¹⁰ cells or more on an axis.
+        let mut p = scattered(100, 2000.0);
+        let before = p.positions().to_vec();
+        p.sort_by_cell(1.0, &mut Vec::new(), &mut Vec::new());
+        assert_eq!(p.positions(), &before[..]);
+    }
 
     #[test]
     fn compaction_keeps_order_and_counts_causes() {

@@ -60,7 +60,7 @@
 //! per fixed chunk, in chunk order.
 //! The pass that builds the lists packs the candidates within reach of each cell once (as
 //! [`crate::lanes`] does); each particle keeps those inside its support eight at a time with
-//! a lane permutation ([`lanes::compress2`]) and evaluates the kept kernels eight at a time.
+//! a lane permutation ([`lanes::compress`]) and evaluates the kept kernels eight at a time.
 //! Against the scalar pass it replaced, the density phase of `sph bench --solver dfsph
 //! --duration 0.3` went from 31.7–31.9 to 17.0–17.2 ms a step (2026-12-17) in three steps: a
 //! branch-free filter over the unpacked candidates (28.4–29.3), packing per cell (19.1–24.5),
@@ -82,7 +82,7 @@
 
 use crate::CubicSpline;
 use crate::Grid;
-use crate::lanes::{self, CellReach, LANES, Lane, Packed};
+use crate::lanes::{self, CellReach, GridColumns, LANES, Lane, Packed};
 use crate::wcsph::{MIN_CHUNK, Neighbourhood, Params};
 use nalgebra::Vector3;
 use rayon::prelude::*;
@@ -161,6 +161,8 @@ pub(crate) struct Scratch {
     /// Velocities after the projection.
     pub projected: Vec<Vector3<f32>>,
     lists: Vec<ChunkList>,
+    /// The fluid's positions and indices in grid order, for the density pass's packing.
+    columns: GridColumns<4>,
 }
 
 impl Scratch {
@@ -217,13 +219,12 @@ fn pack_reach(
     pk: &mut Packed<4>,
 ) {
     pk.start(grid.count_points_in(cells));
+    // Every candidate is written and only those within reach are kept: no branch on them.
     let mut k = 0;
     grid.for_each_point_in(cells, |j| {
         let xj = xs[j];
-        if reach.holds(&xj) {
-            pk.set(k, [xj.x, xj.y, xj.z, f32::from_bits(j as u32)]);
-            k += 1;
-        }
+        pk.set(k, [xj.x, xj.y, xj.z, f32::from_bits(j as u32)]);
+        k += reach.holds(&xj) as usize;
     });
     pk.finish(k);
 }
@@ -242,7 +243,7 @@ struct Hits {
 impl Hits {
     /// Keeps the packed candidates within the support of `xi`, eight distances at a time
     /// and without a branch on them: the lanes inside are permuted to the end of the kept
-    /// ones ([`lanes::compress2`]). Returns how many were kept.
+    /// ones ([`lanes::compress`]). Returns how many were kept.
     #[inline(always)]
     fn filter(&mut self, pk: &Packed<4>, xi: &Vector3<f32>, h2: f32) -> usize {
         let room = pk.len() + 2 * LANES;
@@ -266,7 +267,7 @@ impl Hits {
             let (dx, dy, dz) = (px - bx, py - by, pz - bz);
             let r2 = dx * dx + dy * dy + dz * dz;
             let mask = r2.simd_lt(h2).to_bitmask();
-            n += lanes::compress2(*bj, r2, mask, &mut js[n..], &mut r2s[n..]);
+            n += lanes::compress([*bj, r2], mask, [&mut js[n..], &mut r2s[n..]]);
         }
         n
     }
@@ -305,6 +306,11 @@ pub(crate) fn density_geometry(
 ) {
     let m = p.mass;
     let min_density = ACTIVE_DENSITY * p.rest_density;
+    s.columns.gather(nb.fluid, |i| {
+        let xi = x[i];
+        [xi.x, xi.y, xi.z, f32::from_bits(i as u32)]
+    });
+    let columns = &s.columns;
     density
         .par_chunks_mut(CHUNK)
         .zip(s.geometry.par_chunks_mut(CHUNK))
@@ -325,7 +331,7 @@ pub(crate) fn density_geometry(
                         let coord = nb.fluid.coord(cell);
                         let reach = CellReach::new(coord, p.h);
                         let block = nb.fluid.cells_around(coord);
-                        pack_reach(nb.fluid, &block, x, &reach, &mut sc.fluid);
+                        columns.pack_reach(nb.fluid, &block, &reach, &mut sc.fluid);
                         for (layer, pk) in nb.boundary.iter().zip(&mut sc.boundary) {
                             let block = layer.grid.cells_around(coord);
                             pack_reach(layer.grid, &block, layer.x, &reach, pk);

@@ -12,8 +12,9 @@
 //! at the end. The candidates' order is the grid's, so the result is the same whatever the
 //! number of threads or the way the particles were split between them.
 
-use crate::grid::CellCoord;
+use crate::grid::{CellCoord, Grid};
 use nalgebra::Vector3;
+use rayon::prelude::*;
 
 /// Width of a lane block: 8 `f32`, one AVX register (two SSE ones).
 pub const LANES: usize = 8;
@@ -81,6 +82,14 @@ impl<const K: usize> Packed<K> {
         self.len = len;
     }
 
+    /// The columns as flat `f32` slices, for writers of whole blocks ([`compress`]).
+    #[inline(always)]
+    fn flat_mut(&mut self) -> [&mut [f32]; K] {
+        self.cols
+            .each_mut()
+            .map(|c| bytemuck::cast_slice_mut::<Lane, f32>(c))
+    }
+
     /// Column `k`, in whole lanes (the tail of the last one is padding).
     #[inline(always)]
     pub fn col(&self, k: usize) -> &[Lane] {
@@ -131,6 +140,84 @@ impl CellReach {
         let d = (self.lo - x).sup(&(x - self.hi)).sup(&Vector3::zeros());
         d.norm_squared() < self.h2
     }
+
+    /// [`CellReach::holds`] for eight points at once: bit `l` is set when lane `l` holds.
+    #[inline(always)]
+    pub fn holds_lanes(&self, x: Lane, y: Lane, z: Lane) -> u32 {
+        let d = |v: Lane, a: usize| {
+            (Lane::splat(self.lo[a]) - v)
+                .max(v - Lane::splat(self.hi[a]))
+                .max(Lane::ZERO)
+        };
+        let (dx, dy, dz) = (d(x, 0), d(y, 1), d(z, 2));
+        (dx * dx + dy * dy + dz * dz)
+            .simd_lt(Lane::splat(self.h2))
+            .to_bitmask()
+    }
+}
+
+/// `K` attributes of the points of a grid, column by column in the grid's order (the
+/// points of a cell are then contiguous), with one block of padding at the end: the
+/// candidates of a block of cells are read and kept eight at a time
+/// ([`GridColumns::pack_reach`]) instead of one by one. Columns 0–2 are positions.
+#[derive(Clone, Debug)]
+pub struct GridColumns<const K: usize> {
+    cols: [Vec<f32>; K],
+}
+
+impl<const K: usize> Default for GridColumns<K> {
+    fn default() -> Self {
+        Self {
+            cols: std::array::from_fn(|_| Vec::new()),
+        }
+    }
+}
+
+impl<const K: usize> GridColumns<K> {
+    /// Fills the columns with `values(i)` for every point `i` of `grid`, in the grid's order.
+    /// Reuses the columns' memory from call to call.
+    pub fn gather(&mut self, grid: &Grid, values: impl Fn(usize) -> [f32; K] + Sync) {
+        /// The columns' starts, written at disjoint indices by the tasks below.
+        struct Starts<const K: usize>([*mut f32; K]);
+        // SAFETY: every index is written by one task only, and the columns outlive them.
+        unsafe impl<const K: usize> Sync for Starts<K> {}
+        let n = grid.len();
+        let order = grid.order();
+        for col in &mut self.cols {
+            col.clear();
+            col.resize(n + LANES, 0.0);
+        }
+        let starts = Starts(self.cols.each_mut().map(|c| c.as_mut_ptr()));
+        let starts = &starts;
+        (0..n).into_par_iter().with_min_len(4096).for_each(|k| {
+            let v = values(order.map_or(k, |o| o[k] as usize));
+            for (p, v) in starts.0.iter().zip(v) {
+                // SAFETY: `k < n ≤` every column's length, and no other task writes `k`.
+                unsafe { p.add(k).write(v) };
+            }
+        });
+    }
+
+    /// Packs the points of `grid`'s `cells` within `reach` (their attributes, in the grid's
+    /// order), eight candidates at a time: one lane test and one permutation per column for
+    /// each block ([`compress`]), with no branch on the candidates.
+    pub fn pack_reach(&self, grid: &Grid, cells: &[u32], reach: &CellReach, pk: &mut Packed<K>) {
+        pk.start(grid.count_points_in(cells) + LANES);
+        let mut out = pk.flat_mut();
+        let mut k = 0;
+        for &c in cells {
+            let range = grid.cell_range(c as usize);
+            for s in range.clone().step_by(LANES) {
+                let block: [Lane; K] = std::array::from_fn(|a| {
+                    Lane::new(self.cols[a][s..s + LANES].try_into().expect("a lane"))
+                });
+                let tail = (range.end - s).min(LANES);
+                let mask = reach.holds_lanes(block[0], block[1], block[2]) & ((1 << tail) - 1);
+                k += compress(block, mask, out.each_mut().map(|o| &mut o[k..]));
+            }
+        }
+        pk.finish(k);
+    }
 }
 
 /// For each of the 256 masks of eight lanes, the lanes whose bit is set, in lane order.
@@ -152,36 +239,30 @@ const COMPRESS: [[u32; LANES]; 256] = {
     table
 };
 
-/// Writes the lanes of `a` and of `b` whose bit is set in `mask` (bit `l` for lane `l`) to
-/// the front of `out_a` and `out_b`, in lane order, and returns how many. Both outputs must
-/// hold at least [`LANES`] values; all of the first [`LANES`] may be overwritten. One
-/// permutation a lane where the target has AVX2, a branch-free loop where it does not.
+/// Writes the lanes of each of `lanes` whose bit is set in `mask` (bit `l` for lane `l`) to
+/// the front of the matching slice of `out`, in lane order, and returns how many. Every
+/// output must hold at least [`LANES`] values; all of the first [`LANES`] may be overwritten.
+/// One permutation a column where the target has AVX2, a branch-free loop where it does not.
 #[inline(always)]
-pub fn compress2(a: Lane, b: Lane, mask: u32, out_a: &mut [f32], out_b: &mut [f32]) -> usize {
+pub fn compress<const K: usize>(lanes: [Lane; K], mask: u32, out: [&mut [f32]; K]) -> usize {
     let mask = mask as usize & 0xff;
-    let (out_a, out_b) = (&mut out_a[..LANES], &mut out_b[..LANES]);
     #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
     {
         use std::arch::x86_64::*;
         let perm: __m256i = bytemuck::cast(COMPRESS[mask]);
-        // SAFETY: AVX2 is enabled at compile time (the `cfg` above); the permutation only
-        // moves lanes between registers.
-        let (a, b) = unsafe {
-            (
-                _mm256_permutevar8x32_ps(bytemuck::cast(a), perm),
-                _mm256_permutevar8x32_ps(bytemuck::cast(b), perm),
-            )
-        };
-        out_a.copy_from_slice(&bytemuck::cast::<__m256, [f32; LANES]>(a));
-        out_b.copy_from_slice(&bytemuck::cast::<__m256, [f32; LANES]>(b));
+        for (lane, out) in lanes.into_iter().zip(out) {
+            // SAFETY: AVX2 is enabled at compile time (the `cfg` above); the permutation
+            // only moves lanes between registers.
+            let kept = unsafe { _mm256_permutevar8x32_ps(bytemuck::cast(lane), perm) };
+            out[..LANES].copy_from_slice(&bytemuck::cast::<__m256, [f32; LANES]>(kept));
+        }
     }
     #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
-    {
-        let (a, b) = (a.as_array(), b.as_array());
+    for (lane, out) in lanes.into_iter().zip(out) {
+        let (lane, out) = (lane.as_array(), &mut out[..LANES]);
         let mut n = 0;
         for l in 0..LANES {
-            out_a[n] = a[l];
-            out_b[n] = b[l];
+            out[n] = lane[l];
             n += (mask >> l) & 1;
         }
     }
@@ -204,7 +285,7 @@ mod tests {
         let b = Lane::new(std::array::from_fn(|l| 10.0 + l as f32));
         for mask in 0..256_u32 {
             let (mut out_a, mut out_b) = ([-1.0; LANES + 2], [-1.0; LANES + 2]);
-            let n = compress2(a, b, mask, &mut out_a, &mut out_b);
+            let n = compress([a, b], mask, [&mut out_a, &mut out_b]);
             let kept: Vec<f32> = (0..LANES)
                 .filter(|l| mask & (1 << l) != 0)
                 .map(|l| l as f32)
@@ -213,6 +294,54 @@ mod tests {
             assert_eq!(&out_a[..n], &kept[..]);
             assert!(out_b[..n].iter().zip(&kept).all(|(b, a)| *b == a + 10.0));
             assert_eq!(out_a[LANES..], [-1.0, -1.0]);
+        }
+    }
+
+    #[test]
+    fn lane_packing_keeps_the_same_candidates_as_the_reach_test() {
+        let h = 0.1;
+        let mut s = 7_u32;
+        let mut next = || {
+            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (s >> 8) as f32 / (1 << 24) as f32
+        };
+        let points: Vec<Vector3<f32>> = (0..3000)
+            .map(|_| Vector3::new(next(), next(), next()) * 0.6)
+            .collect();
+        let mut grid = Grid::new(h);
+        grid.build(&points);
+        let mut columns = GridColumns::<4>::default();
+        columns.gather(&grid, |i| {
+            let x = points[i];
+            [x.x, x.y, x.z, f32::from_bits(i as u32)]
+        });
+        let mut pk = Packed::<4>::default();
+        for c in 0..grid.cell_count() {
+            let coord = grid.coord(c);
+            let (cells, reach) = (grid.cells_around(coord), CellReach::new(coord, h));
+            columns.pack_reach(&grid, &cells, &reach, &mut pk);
+            let mut expected = Vec::new();
+            grid.for_each_point_in(&cells, |j| {
+                if reach.holds(&points[j]) {
+                    expected.push(j as u32);
+                }
+            });
+            let packed: Vec<u32> = pk
+                .col(3)
+                .iter()
+                .flat_map(|l| *l.as_array())
+                .map(f32::to_bits)
+                .take(pk.len())
+                .collect();
+            assert_eq!(packed, expected, "cell {c}");
+            let xs: Vec<f32> = pk.col(0).iter().flat_map(|l| *l.as_array()).collect();
+            assert!(
+                xs[..pk.len()]
+                    .iter()
+                    .zip(&expected)
+                    .all(|(&x, &j)| x == points[j as usize].x)
+            );
+            assert!(xs[pk.len()..].iter().all(|&x| x == FAR));
         }
     }
 
