@@ -79,7 +79,7 @@ thread_local! {
 fn fluid_sums(kernel: &CubicSpline, x: &Vector3<f32>, pk: &Packed<6>) -> (u32, f32, Vector3<f32>) {
     let (px, py, pz) = (Lane::splat(x.x), Lane::splat(x.y), Lane::splat(x.z));
     let h2 = Lane::splat(kernel.support_radius_squared());
-    let (mut n, mut sw) = (Lane::ZERO, Lane::ZERO);
+    let (mut n, mut sw) = (0, Lane::ZERO);
     let (mut svx, mut svy, mut svz) = (Lane::ZERO, Lane::ZERO, Lane::ZERO);
     let cols = pk
         .col(0)
@@ -91,16 +91,16 @@ fn fluid_sums(kernel: &CubicSpline, x: &Vector3<f32>, pk: &Packed<6>) -> (u32, f
         .zip(pk.col(5));
     for (((((&bx, &by), &bz), &bvx), &bvy), &bvz) in cols {
         let (dx, dy, dz) = (px - bx, py - by, pz - bz);
-        let r2 = dx * dx + dy * dy + dz * dz;
+        let r2 = dx.mul_add(dx, dy.mul_add(dy, dz * dz));
         let w = kernel.w_lanes(r2);
-        n += r2.simd_lt(h2).bitselect(Lane::ONE, Lane::ZERO);
+        n += r2.simd_lt(h2).to_bitmask().count_ones();
         sw += w;
-        svx += w * bvx;
-        svy += w * bvy;
-        svz += w * bvz;
+        svx = w.mul_add(bvx, svx);
+        svy = w.mul_add(bvy, svy);
+        svz = w.mul_add(bvz, svz);
     }
     let v = Vector3::new(lanes::sum(svx), lanes::sum(svy), lanes::sum(svz));
-    (lanes::sum(n) as u32, lanes::sum(sw), v)
+    (n, lanes::sum(sw), v)
 }
 
 /// Advances every diffuse particle by `dt`: counts its fluid neighbours within `h` and
