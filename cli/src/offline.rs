@@ -165,14 +165,8 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
                 particle_mass: fluid_config.rest_density * d * d * d,
                 gravity: Vector3::from(fluid_config.gravity),
                 domain: fluid_config.domain,
-                obstacles: (!obstacles.is_empty()).then_some(Obstacles {
-                    sets: [
-                        Some(ObstacleSet {
-                            grid: &obstacle_grid,
-                            positions: &obstacles,
-                        }),
-                        None,
-                    ],
+                obstacles: ObstacleSet::new(&obstacle_grid, &obstacles, 0).map(|set| Obstacles {
+                    sets: [Some(set), None],
                 }),
             };
             let mut steps = Vec::new();

@@ -2,15 +2,61 @@
 //! grid, from a live [`World`] or from a recorded frame.
 
 use sph_core::nalgebra::Vector3;
-use sph_core::{Aabb, CubicSpline, Grid, World};
+use sph_core::{Aabb, Boundary, CubicSpline, Grid, World};
 
-/// Boundary particles with the grid over them.
+/// Boundary particles with the grid over them, of which those from `first` on are tested
+/// (a world's static layer starts with the domain's walls, which the domain test handles),
+/// and the box that holds those.
 #[derive(Clone, Copy)]
 pub struct ObstacleSet<'a> {
-    /// Grid over `positions`, cell size `h`.
-    pub grid: &'a Grid,
-    /// Boundary particle positions.
-    pub positions: &'a [Vector3<f32>],
+    grid: &'a Grid,
+    positions: &'a [Vector3<f32>],
+    first: usize,
+    bounds: (Vector3<f32>, Vector3<f32>),
+}
+
+impl<'a> ObstacleSet<'a> {
+    /// The particles `positions[first..]`, with `grid` over all of `positions` (cell size
+    /// `h`); `None` if there is none.
+    pub fn new(grid: &'a Grid, positions: &'a [Vector3<f32>], first: usize) -> Option<Self> {
+        use rayon::prelude::*;
+        let tested = positions.get(first..).filter(|p| !p.is_empty())?;
+        let bounds = tested
+            .par_iter()
+            .with_min_len(4096)
+            .map(|x| (*x, *x))
+            .reduce(
+                || (Vector3::repeat(f32::MAX), Vector3::repeat(f32::MIN)),
+                |a, b| (a.0.inf(&b.0), a.1.sup(&b.1)),
+            );
+        Some(Self {
+            grid,
+            positions,
+            first,
+            bounds,
+        })
+    }
+
+    /// The grid over the positions.
+    pub fn grid(&self) -> &'a Grid {
+        self.grid
+    }
+
+    /// All the positions, untested ones included.
+    pub fn positions(&self) -> &'a [Vector3<f32>] {
+        self.positions
+    }
+
+    /// Whether particle `j` of the grid is tested.
+    #[inline]
+    pub fn is_tested(&self, j: usize) -> bool {
+        j >= self.first
+    }
+
+    /// The box of the tested particles: lowest and highest corners.
+    pub fn bounds(&self) -> (Vector3<f32>, Vector3<f32>) {
+        self.bounds
+    }
 }
 
 /// Boundary particles a diffuse particle must not enter (bodies; the walls lie outside the
@@ -67,11 +113,14 @@ impl<'a> FluidState<'a> {
             gravity: Vector3::from(world.config().gravity),
             domain: world.config().domain,
             obstacles: (boundary.body_count() > walls).then(|| Obstacles {
-                sets: boundary.layers().each_ref().map(|l| {
-                    (!l.is_empty()).then(|| ObstacleSet {
-                        grid: l.grid(),
-                        positions: l.positions(),
-                    })
+                sets: std::array::from_fn(|k| {
+                    let layer = &boundary.layers()[k];
+                    // The walls, body 0 of the static layer, come first in it.
+                    let first = match world.walls() {
+                        Some(id) if k == Boundary::STATIC => boundary.body_positions(id).len(),
+                        _ => 0,
+                    };
+                    ObstacleSet::new(layer.grid(), layer.positions(), first)
                 }),
             }),
         }
