@@ -175,7 +175,8 @@ impl<const K: usize> Default for GridColumns<K> {
 
 impl<const K: usize> GridColumns<K> {
     /// Fills the columns with `values(i)` for every point `i` of `grid`, in the grid's order.
-    /// Reuses the columns' memory from call to call.
+    /// Reuses the columns' memory from call to call. All columns are written in one parallel
+    /// pass (a pass per column took twice as long for the diffuse pass's six).
     pub fn gather(&mut self, grid: &Grid, values: impl Fn(usize) -> [f32; K] + Sync) {
         /// The columns' starts, written at disjoint indices by the tasks below.
         struct Starts<const K: usize>([*mut f32; K]);
@@ -184,8 +185,9 @@ impl<const K: usize> GridColumns<K> {
         let n = grid.len();
         let order = grid.order();
         for col in &mut self.cols {
-            col.clear();
+            // Every value before the padding is written below.
             col.resize(n + LANES, 0.0);
+            col[n..].fill(0.0);
         }
         let starts = Starts(self.cols.each_mut().map(|c| c.as_mut_ptr()));
         let starts = &starts;
