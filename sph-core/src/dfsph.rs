@@ -492,8 +492,7 @@ pub(crate) fn add_fluid_forces(
     pressure_term: &[f32],
     acc: &mut [Vector3<f32>],
 ) {
-    let visc = 2.0 * p.alpha * p.h * p.speed_of_sound;
-    let eps = 0.01 * p.h2;
+    let (visc, eps) = (p.viscosity(), p.viscosity_softening());
     acc.par_chunks_mut(CHUNK)
         .zip(s.lists.par_iter())
         .enumerate()

@@ -32,6 +32,21 @@ pub(crate) struct Params {
     pub gravity: Vector3<f32>,
 }
 
+impl Params {
+    /// `2αhc`: Monaghan's viscosity `ν = 2αhc/(ρ_i + ρ_j)` times `ρ_i + ρ_j` (Becker &
+    /// Teschner 2007, eq. 11).
+    #[inline]
+    pub fn viscosity(&self) -> f32 {
+        2.0 * self.alpha * self.h * self.speed_of_sound
+    }
+
+    /// `0.01h²`, which keeps the denominator of `Π_ij` away from zero (eq. 10).
+    #[inline]
+    pub fn viscosity_softening(&self) -> f32 {
+        0.01 * self.h2
+    }
+}
+
 /// One layer of boundary particles as a step reads it.
 pub(crate) struct BoundaryLayer<'a> {
     pub grid: &'a Grid,
@@ -191,7 +206,7 @@ pub(crate) fn boundary_pair_acceleration(
         let vx = (vi - vb).dot(&xib);
         if vx < 0.0 {
             let nu = p.alpha_boundary * p.h * p.speed_of_sound / (2.0 * rho_i);
-            s += psi * (-nu * vx / (r2 + 0.01 * p.h2));
+            s += psi * (-nu * vx / (r2 + p.viscosity_softening()));
         }
     }
     Some(grad * -s)
@@ -381,8 +396,7 @@ pub(crate) fn accelerations(
     fluid: bool,
     acceleration: &mut [Vector3<f32>],
 ) -> (f32, f32) {
-    let visc = 2.0 * p.alpha * p.h * p.speed_of_sound;
-    let eps = 0.01 * p.h2;
+    let (visc, eps) = (p.viscosity(), p.viscosity_softening());
     let (a2, v2) = acceleration
         .par_chunks_mut(CHUNK)
         .enumerate()

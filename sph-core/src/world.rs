@@ -1092,7 +1092,7 @@ mod tests {
                 rho[i]
             );
 
-            let visc = 2.0 * p.alpha * p.h * p.speed_of_sound;
+            let visc = p.viscosity();
             let mut a = p.gravity.cast::<f64>();
             for j in (0..n).filter(|&j| j != i) {
                 let xij = x[i] - x[j];
@@ -1100,7 +1100,7 @@ mod tests {
                 let mut s = pr[i] + pr[j];
                 let vx = (v[i] - v[j]).dot(&xij);
                 if vx < 0.0 {
-                    s += -(visc / (rho[i] + rho[j])) * vx / (r * r + 0.01 * p.h2);
+                    s += -(visc / (rho[i] + rho[j])) * vx / (r * r + p.viscosity_softening());
                 }
                 a -= (k.grad(&xij, r) * (p.mass * s)).cast::<f64>();
             }
