@@ -216,7 +216,7 @@ fn moving_cylinders(r: f32) -> Scene {
     let cap = scaled_cap(650_000, 0.25, r, count(33.0 * 64.0 * 96.0, r));
     let mut d = diffuse([1.5, 5.0], [2.0, 7.0], 30.0, cap);
     d.emission_range = Some([20.0, 20.0]);
-    d.spray = kind(None, 0.5, 0.5);
+    d.spray = kind(None, 0.0, 0.5);
     d.foam = kind(None, 0.5, 1.0);
     d.bubble = kind(Some(5.6), 0.5, 0.33);
     Scene {
@@ -349,7 +349,7 @@ fn falling_bodies(r: f32) -> Scene {
     let cap = scaled_cap(550_000, 0.025, r, count(96.0 * 10.0 * 96.0, r));
     let mut d = diffuse([2.0, 8.0], [2.0, 8.0], 30.0, cap);
     d.emission_range = Some([8.5, 8.5]);
-    d.spray = kind(None, 0.6, 0.67);
+    d.spray = kind(None, 0.0, 0.67);
     d.foam = kind(None, 0.6, 1.0);
     d.bubble = kind(Some(0.3), 0.6, 0.33);
     Scene {

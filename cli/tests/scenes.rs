@@ -240,6 +240,12 @@ fn bad_scene_files_name_the_key_and_line() {
             Some(7),
         ),
         (
+            "foam buoyancy, which eq. 27 does not have",
+            "duration = 0.2",
+            &["duration = 0.2\n[diffuse.foam]\nk_b = 0.5"],
+            Some(6),
+        ),
+        (
             "output fps",
             "duration = 0.2",
             &["duration = 0.2\n[output]\nfps = 7"],

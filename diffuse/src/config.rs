@@ -32,7 +32,7 @@ pub struct KindParams {
     pub k_ext: f32,
     /// Buoyancy, `k_b` (bubbles only; 0 for spray and foam, eqs. 26–27).
     pub k_b: f32,
-    /// Drag towards the fluid's velocity, `k_cp`, a per-step relaxation (0 for spray).
+    /// Drag towards the fluid's velocity, `k_cp`, a per-step relaxation (0 for spray, eq. 26).
     pub k_cp: f32,
     /// Lifetime decay rate, `k_t` (eq. 29).
     pub k_t: f32,
@@ -189,6 +189,51 @@ impl DiffuseConfig {
                 );
             }
         }
+        // The constants eqs. 26–28 fix: spray is ballistic, foam has no gravity and no
+        // buoyancy, bubbles feel gravity. (The paper's scene 3 lists a foam buoyancy of 0.5
+        // that eq. 27 never uses; scheme.md §3, erratum.)
+        for (field, v, fixed, why) in [
+            (
+                "spray.k_ext",
+                self.spray.k_ext,
+                1.0,
+                "spray is ballistic (eq. 26)",
+            ),
+            (
+                "spray.k_b",
+                self.spray.k_b,
+                0.0,
+                "spray is ballistic (eq. 26)",
+            ),
+            (
+                "spray.k_cp",
+                self.spray.k_cp,
+                0.0,
+                "spray is ballistic (eq. 26)",
+            ),
+            (
+                "foam.k_ext",
+                self.foam.k_ext,
+                0.0,
+                "foam rides the fluid (eq. 27)",
+            ),
+            (
+                "foam.k_b",
+                self.foam.k_b,
+                0.0,
+                "foam rides the fluid (eq. 27)",
+            ),
+            (
+                "bubble.k_ext",
+                self.bubble.k_ext,
+                1.0,
+                "bubbles feel gravity (eq. 28)",
+            ),
+        ] {
+            if v != fixed {
+                return err(field, format!("must be {fixed}: {why}, got {v}"));
+            }
+        }
         if self.neighbours[1] < self.neighbours[0] {
             return err(
                 "neighbours",
@@ -199,5 +244,29 @@ impl DiffuseConfig {
             );
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_constants_eqs_26_to_28_fix_cannot_be_changed() {
+        assert!(DiffuseConfig::default().validate().is_ok());
+        let field = |c: DiffuseConfig| c.validate().expect_err("invalid").field;
+        let mut c = DiffuseConfig::default();
+        c.spray.k_cp = 0.5;
+        assert_eq!(field(c), "spray.k_cp");
+        let mut c = DiffuseConfig::default();
+        c.foam.k_b = 0.5;
+        assert_eq!(field(c), "foam.k_b");
+        let mut c = DiffuseConfig::default();
+        c.bubble.k_ext = 0.0;
+        assert_eq!(field(c), "bubble.k_ext");
+        // The per-kind parameters the equations leave free.
+        let mut c = DiffuseConfig::default();
+        (c.foam.k_cp, c.bubble.k_b, c.bubble.k_cp, c.spray.k_t) = (0.9, 0.3, 0.6, 0.67);
+        assert!(c.validate().is_ok());
     }
 }
