@@ -3,7 +3,7 @@
 //! fluid's own grid; the fluid never sees it.
 
 use crate::config::{DiffuseConfig, KindParams};
-use crate::fluid::{FluidState, ObstacleSet, Obstacles};
+use crate::fluid::FluidState;
 use crate::particles::{DiffuseParticles, Fate, Kind};
 use rayon::prelude::*;
 use sph_core::CubicSpline;
@@ -35,60 +35,6 @@ pub fn update_velocity(
     dt: f32,
 ) -> Vector3<f32> {
     v + gravity * ((p.k_ext - p.k_b) * dt) + (fluid_velocity - v) * p.k_cp
-}
-
-/// Whether the segment `a → b` comes within `2r` of a body's boundary particle. A body's
-/// surface is sampled at spacing `2r`, so it lies everywhere within `√2·r` of a particle: a
-/// path through it is always caught. A set whose bodies' box is out of reach is skipped;
-/// otherwise only the boundary cells that overlap the segment's box grown by `2r` are looked
-/// up (one to eight for a step's path), and the exact distance from each of their tested
-/// particles to the segment is computed, stopping at the first hit. The domain's walls are
-/// not tested: they lie outside the domain, whose own test deletes a particle that leaves
-/// it. (Points sampled every `r` along the path, each with a 27-cell query of every
-/// boundary particle, walls included, took about half of the advection in the scenes with
-/// bodies.)
-fn hits_obstacle(obstacles: &Obstacles, a: &Vector3<f32>, b: &Vector3<f32>, r: f32) -> bool {
-    let reach = 2.0 * r;
-    let (lo, hi) = (a.inf(b).add_scalar(-reach), a.sup(b).add_scalar(reach));
-    obstacles.sets.iter().flatten().any(|set| {
-        let (set_lo, set_hi) = set.bounds();
-        if (0..3).any(|k| hi[k] < set_lo[k] || lo[k] > set_hi[k]) {
-            return false;
-        }
-        let cell = set.grid().cell_size();
-        // Pieces no longer than a cell, so that each box spans at most three cells an axis.
-        let pieces = ((b - a).norm() / cell).ceil().clamp(1.0, 1.0e6) as usize;
-        (0..pieces).any(|k| {
-            let p = a.lerp(b, k as f32 / pieces as f32);
-            let q = a.lerp(b, (k + 1) as f32 / pieces as f32);
-            segment_hits(set, &p, &q, reach)
-        })
-    })
-}
-
-/// Whether a particle of `set` lies within `reach` of the segment `a → b`.
-fn segment_hits(set: &ObstacleSet, a: &Vector3<f32>, b: &Vector3<f32>, reach: f32) -> bool {
-    let ab = b - a;
-    let len2 = ab.norm_squared();
-    let inv_len2 = if len2 > 0.0 { 1.0 / len2 } else { 0.0 };
-    let near = |x: &Vector3<f32>| {
-        let t = ((x - a).dot(&ab) * inv_len2).clamp(0.0, 1.0);
-        (x - (a + ab * t)).norm_squared() < reach * reach
-    };
-    let (grid, positions) = (set.grid(), set.positions());
-    let inv = 1.0 / grid.cell_size();
-    let c0 = cell_coord(&a.inf(b).add_scalar(-reach), inv);
-    let c1 = cell_coord(&a.sup(b).add_scalar(reach), inv);
-    (c0[2]..=c1[2]).any(|z| {
-        (c0[1]..=c1[1]).any(|y| {
-            (c0[0]..=c1[0]).any(|x| {
-                grid.find(&[x, y, z]).is_some_and(|c| {
-                    grid.points_in(c)
-                        .any(|j| set.is_tested(j) && near(&positions[j]))
-                })
-            })
-        })
-    })
 }
 
 /// Diffuse particles per rayon task: they are sorted by cell, so a task packs each cell's
@@ -148,7 +94,7 @@ fn fluid_sums(kernel: &CubicSpline, x: &Vector3<f32>, pk: &Packed<6>) -> (u32, f
 /// when `coupling` is off — and its position (eq. 25), and decays its lifetime by `k_t·Δt`
 /// (eq. 29). Marks each particle's fate: expired (`t_remain < 0`), left the domain, or hit a
 /// body (its path came within `2r` of one of the body's boundary particles: it is deleted
-/// rather than left inside a solid).
+/// rather than left inside a solid; [`crate::Obstacles::path_hits`]).
 ///
 /// The particles are expected sorted by cell (the system sorts them each step): the fluid
 /// candidates around a cell are packed once ([`sph_core::lanes`]) for all the particles in
@@ -216,7 +162,7 @@ pub fn advect(
                         Fate::LeftDomain
                     } else if fluid
                         .obstacles
-                        .is_some_and(|o| hits_obstacle(&o, x, &new_x, r))
+                        .is_some_and(|o| o.path_hits(x, &new_x, 2.0 * r))
                     {
                         Fate::HitBoundary
                     } else {

@@ -1,6 +1,7 @@
 //! The fluid as the diffuse pass sees it: read-only slices and the fluid's own neighbour
 //! grid, from a live [`World`] or from a recorded frame.
 
+use sph_core::grid::cell_coord;
 use sph_core::nalgebra::Vector3;
 use sph_core::{Aabb, Boundary, CubicSpline, Grid, World};
 
@@ -66,6 +67,64 @@ impl<'a> ObstacleSet<'a> {
 pub struct Obstacles<'a> {
     /// The sets.
     pub sets: [Option<ObstacleSet<'a>>; 2],
+}
+
+impl Obstacles<'_> {
+    /// Whether the segment `a → b` comes within `reach` of a body's boundary particle. With
+    /// `reach = 2r`, the sampling spacing, a path through a body's surface is always caught:
+    /// every point of a surface sampled at spacing `2r` lies within `2r` of a sample
+    /// (`rigid-couple`'s coverage bound; `√2·r` on a square lattice). A set whose bodies'
+    /// box is out of reach is skipped; otherwise only the boundary cells that overlap the
+    /// segment's box grown by `reach` are looked up (one to eight for a step's path), and
+    /// the exact distance from each of their tested particles to the segment is computed,
+    /// stopping at the first hit. The domain's walls are not tested: they lie outside the
+    /// domain, whose own test deletes a particle that leaves it. (Points sampled every `r`
+    /// along the path, each with a 27-cell query of every boundary particle, walls included,
+    /// took about half of the advection in the scenes with bodies.)
+    pub fn path_hits(&self, a: &Vector3<f32>, b: &Vector3<f32>, reach: f32) -> bool {
+        let (lo, hi) = (a.inf(b).add_scalar(-reach), a.sup(b).add_scalar(reach));
+        self.sets.iter().flatten().any(|set| {
+            let (set_lo, set_hi) = set.bounds();
+            if (0..3).any(|k| hi[k] < set_lo[k] || lo[k] > set_hi[k]) {
+                return false;
+            }
+            let cell = set.grid().cell_size();
+            // Pieces no longer than a cell, so that each box spans at most three cells an axis.
+            let pieces = ((b - a).norm() / cell).ceil().clamp(1.0, 1.0e6) as usize;
+            (0..pieces).any(|k| {
+                let p = a.lerp(b, k as f32 / pieces as f32);
+                let q = a.lerp(b, (k + 1) as f32 / pieces as f32);
+                set.segment_hits(&p, &q, reach)
+            })
+        })
+    }
+}
+
+impl ObstacleSet<'_> {
+    /// Whether a tested particle lies within `reach` of the segment `a → b`.
+    fn segment_hits(&self, a: &Vector3<f32>, b: &Vector3<f32>, reach: f32) -> bool {
+        let ab = b - a;
+        let len2 = ab.norm_squared();
+        let inv_len2 = if len2 > 0.0 { 1.0 / len2 } else { 0.0 };
+        let near = |x: &Vector3<f32>| {
+            let t = ((x - a).dot(&ab) * inv_len2).clamp(0.0, 1.0);
+            (x - (a + ab * t)).norm_squared() < reach * reach
+        };
+        let inv = 1.0 / self.grid.cell_size();
+        let c0 = cell_coord(&a.inf(b).add_scalar(-reach), inv);
+        let c1 = cell_coord(&a.sup(b).add_scalar(reach), inv);
+        (c0[2]..=c1[2]).any(|z| {
+            (c0[1]..=c1[1]).any(|y| {
+                (c0[0]..=c1[0]).any(|x| {
+                    self.grid.find(&[x, y, z]).is_some_and(|c| {
+                        self.grid
+                            .points_in(c)
+                            .any(|j| self.is_tested(j) && near(&self.positions[j]))
+                    })
+                })
+            })
+        })
+    }
 }
 
 /// The fluid after a step: positions and velocities at `t + Δt` and the grid over them.

@@ -208,9 +208,28 @@ pub enum Rates<'a> {
     },
 }
 
+/// What [`emit`] left out.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Dropped {
+    /// Particles over the cap.
+    pub capped: u64,
+    /// Particles whose place lies across a body's surface from their emitter: the segment
+    /// from the emitter's position at `t` to the place comes within `2r` of a body's boundary
+    /// particle, as a step's path would ([`crate::Obstacles::path_hits`]).
+    pub inside_body: u64,
+}
+
 /// The particles every emitter releases in step `step` of length `dt`, in emitter order,
-/// truncated to `room` (the cap); returns how many the cap dropped. Draws are keyed by
-/// `(seed, step, emitter, draw)`, so both kinds of [`Rates`] give the same particles.
+/// at most `room` of them (the cap). Draws are keyed by `(seed, step, emitter, draw)`, so
+/// both kinds of [`Rates`] give the same particles.
+///
+/// **\[choice\]** When the emitters ask for `N` particles and there is room for fewer, each
+/// is kept with probability `room/N` (a draw of its own, keyed like the others), and the few
+/// that a high draw leaves over the room are cut from the end. Keeping the first `room`
+/// would let only the emitters first in the fluid's Z-order, one corner of the flow, emit
+/// once a scene runs at its cap; keeping every `N/room`-th aliases with a lattice of
+/// emitters. The counts are found first and only the kept particles are placed, so the
+/// memory does not grow with `k_max`. A particle placed inside a body is left out.
 pub fn emit(
     fluid: &FluidState,
     config: &DiffuseConfig,
@@ -219,66 +238,95 @@ pub fn emit(
     step: u64,
     room: usize,
     out: &mut Vec<NewParticle>,
-) -> u64 {
-    let per_step = config.k_max * dt;
-    let chunks: Vec<Vec<NewParticle>> = (0..fluid.len())
+) -> Dropped {
+    let rates = &rates;
+    // Each emitter's count, in emitter order.
+    let counts: Vec<(u32, u32)> = (0..fluid.len())
         .into_par_iter()
         .step_by(EMIT_CHUNK)
-        .map(|first| {
-            let mut v = Vec::new();
-            for i in first..(first + EMIT_CHUNK).min(fluid.len()) {
-                let s = Stream::new(config.seed, step, i as u64);
-                let u = s.uniform(0);
-                let r = match rates {
+        .flat_map_iter(|first| {
+            (first..(first + EMIT_CHUNK).min(fluid.len())).filter_map(move |i| {
+                let u = Stream::new(config.seed, step, i as u64).uniform(0);
+                let r = match *rates {
                     Rates::Known(r) => r[i],
                     Rates::OnDemand { normals } => {
                         let energy = energy_factor(fluid, config, i);
-                        let bound = energy * per_step;
+                        // The bound in the order `emission_count` multiplies, so that
+                        // `R_D ≤ φ(E)` gives `n_d ≤ bound` after rounding too.
+                        let bound = energy * config.k_max * dt;
                         if energy == 0.0 || (bound < 1.0 && u >= bound) {
-                            continue;
+                            return None;
                         }
                         rate(fluid, config, normals, i, energy)
                     }
                 };
-                if r <= 0.0 {
-                    continue;
-                }
-                let n = emission_count(r, config.k_max, dt, u);
+                let n = if r > 0.0 {
+                    emission_count(r, config.k_max, dt, u)
+                } else {
+                    0
+                };
+                (n > 0).then_some((i as u32, n))
+            })
+        })
+        .collect();
+    let asked: u64 = counts.iter().map(|&(_, n)| n as u64).sum();
+    let room = room.min(u64::MAX as usize) as u64;
+    let keep = if asked > room {
+        room as f64 / asked as f64
+    } else {
+        1.0
+    };
+    let r = fluid.particle_radius;
+    let chunks: Vec<(Vec<NewParticle>, Dropped)> = counts
+        .par_chunks(EMIT_CHUNK)
+        .map(|counts| {
+            let (mut v, mut dropped) = (Vec::new(), Dropped::default());
+            for &(i, n) in counts {
+                let i = i as usize;
+                let s = Stream::new(config.seed, step, i as u64);
                 let vf = fluid.velocities[i];
                 // x_f(t) = x_f(t + Δt) − Δt·v_f under symplectic Euler.
                 let x_prev = fluid.positions[i] - vf * dt;
                 for p in 0..n as u64 {
-                    let d = |q: u64| s.uniform(1 + 4 * p + q);
-                    if let Some((position, velocity)) = place(
-                        &x_prev,
-                        &vf,
-                        dt,
-                        fluid.particle_radius,
-                        config.emission_range,
-                        d(0),
-                        d(1),
-                        d(2),
-                    ) {
-                        // (0, t_max]: 1 − U with U in [0, 1).
-                        let lifetime = config.lifetime * (1.0 - d(3));
-                        v.push(NewParticle {
-                            position,
-                            velocity,
-                            lifetime,
-                        });
+                    // The thinning draw, numbered from the top: apart from the placement's.
+                    if keep < 1.0 && s.uniform(u64::MAX - p) as f64 >= keep {
+                        dropped.capped += 1;
+                        continue;
                     }
+                    let d = |q: u64| s.uniform(1 + 4 * p + q);
+                    let Some((position, velocity)) =
+                        place(&x_prev, &vf, dt, r, config.emission_range, d(0), d(1), d(2))
+                    else {
+                        continue;
+                    };
+                    if fluid
+                        .obstacles
+                        .is_some_and(|o| o.path_hits(&x_prev, &position, 2.0 * r))
+                    {
+                        dropped.inside_body += 1;
+                        continue;
+                    }
+                    // (0, t_max]: 1 − U with U in [0, 1).
+                    let lifetime = config.lifetime * (1.0 - d(3));
+                    v.push(NewParticle {
+                        position,
+                        velocity,
+                        lifetime,
+                    });
                 }
             }
-            v
+            (v, dropped)
         })
         .collect();
     out.clear();
-    let mut dropped = 0u64;
-    for chunk in chunks {
-        let take = chunk.len().min(room.saturating_sub(out.len()));
-        dropped += (chunk.len() - take) as u64;
-        out.extend_from_slice(&chunk[..take]);
+    let mut dropped = Dropped::default();
+    for (chunk, d) in chunks {
+        out.extend_from_slice(&chunk);
+        dropped.capped += d.capped;
+        dropped.inside_body += d.inside_body;
     }
+    dropped.capped += out.len().saturating_sub(room as usize) as u64;
+    out.truncate(room as usize);
     dropped
 }
 

@@ -46,7 +46,9 @@ pub struct KindCounts {
 /// What one diffuse step did.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct DiffuseStepStats {
-    /// Particles emitted.
+    /// Particles emitted, those placed inside a body included (they count as removed by
+    /// [`Removed::hit_boundary`] in the same step, so that the live count changes by
+    /// `emitted − removed`).
     pub emitted: u64,
     /// Particles not emitted because the cap was reached.
     pub capped: u64,
@@ -226,8 +228,9 @@ impl DiffuseSystem {
     ) -> DiffuseStepStats {
         let mut stats = DiffuseStepStats::default();
         let room = self.config.cap.saturating_sub(self.particles.len());
+        let mut inside_body = 0;
         if let Some(rates) = rates {
-            stats.capped = generation::emit(
+            let dropped = generation::emit(
                 fluid,
                 &self.config,
                 rates,
@@ -240,7 +243,9 @@ impl DiffuseSystem {
                 self.particles
                     .push(p.position, p.velocity, p.lifetime, Kind::Spray);
             }
-            stats.emitted = self.new.len() as u64;
+            stats.capped = dropped.capped;
+            inside_body = dropped.inside_body;
+            stats.emitted = self.new.len() as u64 + inside_body;
         }
         let generated = Instant::now();
         stats.generation = generated - start;
@@ -257,6 +262,7 @@ impl DiffuseSystem {
             &mut self.advection,
         );
         stats.removed = self.particles.compact();
+        stats.removed.hit_boundary += inside_body;
         stats.live = self.counts();
         let advected = Instant::now();
         stats.advection = advected - generated;

@@ -45,7 +45,7 @@ pub struct Removed {
     pub expired: u64,
     /// Left the domain.
     pub left_domain: u64,
-    /// Hit a body.
+    /// Hit a body, or were placed inside one at emission.
     pub hit_boundary: u64,
 }
 

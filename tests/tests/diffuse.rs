@@ -181,6 +181,111 @@ fn the_live_count_never_exceeds_the_cap() {
 }
 
 #[test]
+fn at_the_cap_emission_is_spread_over_all_emitters() {
+    use sph_diffuse::generation::{Rates, emit};
+    let pool = pool();
+    // Every particle an emitter asking for 10 particles (n_d = 1 · 1000 · 0.01); room for a
+    // tenth of them.
+    let v = vec![Vector3::new(1.0, 0.0, 0.0); pool.state(G).len()];
+    let fluid = FluidState {
+        velocities: &v,
+        ..pool.state(G)
+    };
+    let config = DiffuseConfig {
+        k_max: 1000.0,
+        ..Default::default()
+    };
+    let rates = vec![1.0; fluid.len()];
+    let room = fluid.len();
+    let mut out = Vec::new();
+    let dropped = emit(
+        &fluid,
+        &config,
+        Rates::Known(&rates),
+        0.01,
+        7,
+        room,
+        &mut out,
+    );
+    // Each kept with probability 1/10: 800 ± 27 kept, cut to the room.
+    assert!(
+        out.len() <= room && out.len() > room * 9 / 10,
+        "{}",
+        out.len()
+    );
+    assert_eq!(dropped.capped as usize, 10 * fluid.len() - out.len());
+    // Each eighth of the pool gets its eighth of the room. (Keeping the first particles
+    // asked for would fill the room from the first emitters alone.)
+    let (lo, hi) = (pool.block.min, pool.block.max);
+    let mut octants = [0usize; 8];
+    for p in &out {
+        let o = (0..3)
+            .map(|a| ((p.position[a] > 0.5 * (lo[a] + hi[a])) as usize) << a)
+            .sum::<usize>();
+        octants[o] += 1;
+    }
+    // About 100 ± 10 each (binomial); four standard deviations.
+    let share = out.len() as f64 / 8.0;
+    for (o, &n) in octants.iter().enumerate() {
+        assert!(
+            (n as f64 - share).abs() < 4.0 * share.sqrt(),
+            "octant {o}: {n} of {room} ({octants:?})"
+        );
+    }
+}
+
+#[test]
+fn no_diffuse_particle_is_born_inside_a_body() {
+    use sph_diffuse::generation::{Rates, emit};
+    let r = 0.01;
+    let mut config = Config::new(r, Aabb::new([0.0; 3], [1.0, 0.6, 0.3]));
+    config
+        .fluid
+        .push(Aabb::new([0.3, 0.0, 0.0], [0.46, 0.1, 0.3]));
+    let mut world = World::new(config).unwrap();
+    let (lo, hi) = ([0.5, 0.0, 0.0], [0.6, 0.3, 0.3]);
+    world
+        .add_boundary_body(&sample_box_surface(lo, hi, 2.0 * r), false)
+        .unwrap();
+    world.step().unwrap();
+    // Every fluid particle emits towards the block, with scene 2's emission range (K_h = K_r
+    // = 20): places up to 20 r off the emitter's path and up to 20 paths along it.
+    let v = vec![Vector3::new(2.0, 0.0, 0.0); world.positions().len()];
+    let fluid = FluidState {
+        velocities: &v,
+        ..FluidState::of_world(&world)
+    };
+    let config = DiffuseConfig {
+        k_max: 500.0,
+        emission_range: [20.0, 20.0],
+        ..Default::default()
+    };
+    let rates = vec![1.0; fluid.len()];
+    let mut out = Vec::new();
+    let dropped = emit(
+        &fluid,
+        &config,
+        Rates::Known(&rates),
+        0.01,
+        3,
+        usize::MAX,
+        &mut out,
+    );
+    for p in &out {
+        let x = p.position;
+        let inside = (0..3).all(|a| x[a] > lo[a] && x[a] < hi[a]);
+        assert!(!inside, "a diffuse particle born inside the block at {x:?}");
+    }
+    println!(
+        "born: {}, inside the block: {}",
+        out.len(),
+        dropped.inside_body
+    );
+    assert!(out.len() > 1000, "particles were born: {}", out.len());
+    assert!(dropped.inside_body > 1000, "{}", dropped.inside_body);
+}
+
+#[test]
 fn dam_break_emission_concentrates_at_the_impact() {
     let mut world = dam_break(0.005);
     // The paper's thresholds are for columns tens of metres high; this one is 0.3 m, so its
