@@ -76,13 +76,15 @@ fn fluid_sums(kernel: &CubicSpline, x: &Vector3<f32>, pk: &Packed<6>) -> (u32, f
         .zip(pk.col(5));
     for (((((&bx, &by), &bz), &bvx), &bvy), &bvz) in cols {
         let (dx, dy, dz) = (px - bx, py - by, pz - bz);
-        let r2 = dx.mul_add(dx, dy.mul_add(dy, dz * dz));
+        // Products and sums, never `mul_add`: `wide` fuses it only where the target has FMA,
+        // so neighbour counts and averages would depend on the CPU level built for.
+        let r2 = dx * dx + dy * dy + dz * dz;
         let w = kernel.w_lanes(r2);
         n += r2.simd_lt(h2).to_bitmask().count_ones();
         sw += w;
-        svx = w.mul_add(bvx, svx);
-        svy = w.mul_add(bvy, svy);
-        svz = w.mul_add(bvz, svz);
+        svx += w * bvx;
+        svy += w * bvy;
+        svz += w * bvz;
     }
     let v = Vector3::new(lanes::sum(svx), lanes::sum(svy), lanes::sum(svz));
     (n, lanes::sum(sw), v)
@@ -178,6 +180,57 @@ pub fn advect(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The lane sums are the scalar sums in the same order, bit for bit: no fused
+    /// multiply-add, so the same on every CPU level (the test fails with `mul_add` in a build
+    /// for x86-64-v3).
+    #[test]
+    fn fluid_sums_are_the_scalar_sums_bit_for_bit() {
+        let kernel = CubicSpline::new(0.04);
+        let x = Vector3::new(0.31, 0.52, 0.17);
+        let mut s = 7_u32;
+        let mut next = || {
+            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (s >> 8) as f32 / (1 << 24) as f32 - 0.5
+        };
+        let candidates: Vec<[f32; 6]> = (0..61)
+            .map(|_| {
+                let d = Vector3::new(next(), next(), next()) * 0.1;
+                [x.x + d.x, x.y + d.y, x.z + d.z, next(), next(), next()]
+            })
+            .collect();
+        let mut pk = Packed::<6>::default();
+        pk.start(candidates.len());
+        for (k, c) in candidates.iter().enumerate() {
+            pk.set(k, *c);
+        }
+        pk.finish(candidates.len());
+        let (n, sw, sv) = fluid_sums(&kernel, &x, &pk);
+        // Lane `l` sums the candidates `l, l + 8, …`; the lanes are then added in order.
+        let h2 = kernel.support_radius_squared();
+        let (mut count, mut w_l, mut v_l) = (0, [0.0_f32; 8], [[0.0_f32; 3]; 8]);
+        for (k, c) in candidates.iter().enumerate() {
+            let (dx, dy, dz) = (x.x - c[0], x.y - c[1], x.z - c[2]);
+            let r2 = dx * dx + dy * dy + dz * dz;
+            count += (r2 < h2) as u32;
+            let w = kernel.w(r2.sqrt());
+            w_l[k % 8] += w;
+            for a in 0..3 {
+                v_l[k % 8][a] += w * c[3 + a];
+            }
+        }
+        let fold = |v: [f32; 8]| v.iter().fold(0.0, |s, &a| s + a);
+        assert!(
+            count > 5 && count < 61,
+            "a mix of neighbours and others: {count}"
+        );
+        assert_eq!(n, count);
+        assert_eq!(sw.to_bits(), fold(w_l).to_bits());
+        for a in 0..3 {
+            let lane = std::array::from_fn(|l| v_l[l][a]);
+            assert_eq!(sv[a].to_bits(), fold(lane).to_bits(), "axis {a}");
+        }
+    }
 
     #[test]
     fn classification_thresholds() {
