@@ -132,8 +132,10 @@ impl ObstacleSet<'_> {
 pub struct FluidState<'a> {
     /// Fluid positions.
     pub positions: &'a [Vector3<f32>],
-    /// Fluid velocities. Under symplectic Euler these equal `(x(t+Δt) − x(t))/Δt`, the
-    /// velocity eq. 23 asks for.
+    /// Fluid velocities over the step, `(x(t+Δt) − x(t))/Δt`: the velocity eq. 23 asks for,
+    /// also used for the emitters' energy, velocity difference and path (eqs. 9–22). From a
+    /// world, [`World::step_velocities`], which under DFSPH include the part of the density
+    /// solve's correction the stored velocities do not keep.
     pub velocities: &'a [Vector3<f32>],
     /// Fluid densities, for the colour field of the wave-crest rule; `None` uses `ρ0`.
     pub densities: Option<&'a [f32]>,
@@ -162,7 +164,7 @@ impl<'a> FluidState<'a> {
         let walls = world.walls().is_some() as usize;
         Self {
             positions: world.positions(),
-            velocities: world.velocities(),
+            velocities: world.step_velocities(),
             densities: Some(world.densities()),
             rest_density: world.config().rest_density,
             grid: world.fluid_grid(),

@@ -158,7 +158,8 @@ pub(crate) struct Scratch {
     drift: Vec<f32>,
     /// Velocities at the step's start, for the reported acceleration and the wall friction.
     pub start_velocity: Vec<Vector3<f32>>,
-    /// Velocities after the projection.
+    /// Velocities after the projection; after a step, the velocities the positions moved
+    /// with ([`crate::World::step_velocities`]).
     pub projected: Vec<Vector3<f32>>,
     lists: Vec<ChunkList>,
     /// The fluid's positions and indices in grid order, for the density pass's packing.

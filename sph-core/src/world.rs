@@ -89,6 +89,9 @@ pub struct World {
     grid: Grid,
     /// The DFSPH solver's per-particle arrays; empty with WCSPH.
     solve: dfsph::Scratch,
+    /// Whether `solve.projected` holds the velocities the particles moved with over the last
+    /// step (after a DFSPH step; see [`World::step_velocities`]).
+    displaced: bool,
     time: f64,
     steps: u64,
     frames: u64,
@@ -351,6 +354,7 @@ impl World {
             boundary,
             grid: Grid::new(h),
             solve: dfsph::Scratch::default(),
+            displaced: false,
             time: 0.0,
             steps: 0,
             frames: 0,
@@ -440,6 +444,7 @@ impl World {
         retain(&mut self.accelerations, &keep);
         retain(&mut self.densities, &keep);
         retain(&mut self.pressure_terms, &keep);
+        self.displaced = false;
         if matches!(self.config.solver, Solver::Dfsph(_)) {
             self.solve.resize(self.positions.len());
         }
@@ -467,6 +472,20 @@ impl World {
     /// Fluid particle velocities (m/s).
     pub fn velocities(&self) -> &[Vector3<f32>] {
         &self.velocities
+    }
+
+    /// The velocities the particles moved with over the last step, `(x(t+Δt) − x(t))/Δt` to
+    /// rounding (m/s): the velocity the paper's eq. 23 asks of the fluid. Under WCSPH's
+    /// symplectic Euler they are [`World::velocities`]. Under DFSPH the positions move with
+    /// the whole of the density solve's velocity change, of which the velocities keep only
+    /// [`crate::dfsph::DRIFT_KEPT`], so the two differ by the rest of it. Before the first
+    /// step, and after bodies are added, the velocities.
+    pub fn step_velocities(&self) -> &[Vector3<f32>] {
+        if self.displaced {
+            &self.solve.projected
+        } else {
+            &self.velocities
+        }
     }
 
     /// Fluid particle accelerations of the last step (m/s²).
@@ -842,7 +861,18 @@ impl World {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
         };
-        let (start, projected) = (&self.solve.start_velocity, &self.solve.projected);
+        if solved {
+            // The velocities to keep, into `projected`; swapped with the velocities after the
+            // positions have moved with the whole change, which `projected` then holds.
+            let v = &self.velocities;
+            self.solve
+                .projected
+                .par_iter_mut()
+                .enumerate()
+                .with_min_len(MIN_CHUNK)
+                .for_each(|(i, p)| *p += (v[i] - *p) * dfsph::DRIFT_KEPT);
+        }
+        let (start, kept) = (&self.solve.start_velocity, &self.solve.projected);
         let (bad_v, bad_x, outside) = self
             .velocities
             .par_iter_mut()
@@ -855,8 +885,7 @@ impl World {
                 |(bv, bx, out), (i, ((v, x), a))| {
                     if solved {
                         *x += *v * dt;
-                        *v = projected[i] + (*v - projected[i]) * dfsph::DRIFT_KEPT;
-                        *a = (*v - start[i]) / dt;
+                        *a = (kept[i] - start[i]) / dt;
                     } else {
                         *v += *a * dt;
                         *x += *v * dt;
@@ -873,6 +902,10 @@ impl World {
                 || (None, None, None),
                 |a, b| (first(a.0, b.0), first(a.1, b.1), first(a.2, b.2)),
             );
+        if solved {
+            std::mem::swap(&mut self.velocities, &mut self.solve.projected);
+        }
+        self.displaced = solved;
         if let Some(i) = bad_v {
             return Err(self.non_finite(i, "velocity"));
         }
@@ -928,20 +961,34 @@ impl World {
             &mut self.accelerations,
         );
         let (d, pt) = (&mut self.densities, &mut self.pressure_terms);
+        // DFSPH's step velocities, when a step left them (an empty slice otherwise).
+        let u: &mut [Vector3<f32>] = if self.displaced {
+            &mut self.solve.projected
+        } else {
+            &mut []
+        };
+        let moved = !u.is_empty();
         for start in 0..perm.len() {
             if perm.is_marked(start) {
                 continue;
             }
             let first = (x[start], v[start], a[start], d[start], pt[start]);
+            let first_u = if moved { u[start] } else { Vector3::zeros() };
             let mut k = start;
             loop {
                 perm.mark(k);
                 let src = perm.source(k);
                 if src == start {
                     (x[k], v[k], a[k], d[k], pt[k]) = first;
+                    if moved {
+                        u[k] = first_u;
+                    }
                     break;
                 }
                 (x[k], v[k], a[k], d[k], pt[k]) = (x[src], v[src], a[src], d[src], pt[src]);
+                if moved {
+                    u[k] = u[src];
+                }
                 k = src;
             }
         }
@@ -1169,6 +1216,44 @@ mod tests {
                     .collect::<Vec<_>>()
             );
         }
+    }
+
+    /// Under DFSPH the step velocities are the displacement over the step divided by `Δt`
+    /// (to the rounding of `x + v·Δt`), through the re-sort after each step, and they differ
+    /// from the kept velocities by the half of the density solve's change not kept.
+    #[test]
+    fn dfsph_step_velocities_are_the_displacement_over_the_step() {
+        let mut config = Config::new(0.01, Aabb::new([0.0; 3], [0.4, 0.3, 0.1]));
+        config.fluid.push(Aabb::new([0.0; 3], [0.1, 0.2, 0.1]));
+        config.solver = Solver::Dfsph(Dfsph::default());
+        let mut w = World::new(config).unwrap();
+        let n = w.positions().len();
+        let (mut worst, mut drift) = (0.0_f32, 0.0_f32);
+        for step in 0..40 {
+            let before = w.positions().to_vec();
+            let dt = w.step().unwrap().dt;
+            // The particles were re-sorted after the step: match each to where it started.
+            let mut plain = Grid::new(w.grid.cell_size());
+            plain.build(&before);
+            for k in 0..n {
+                let (x, u, v) = (w.positions()[k], w.step_velocities()[k], w.velocities()[k]);
+                let start = x - u * dt;
+                let mut nearest = f32::MAX;
+                plain.for_each_neighbor(&start, 0.01, &before, |_, y| {
+                    nearest = nearest.min((y - start).norm());
+                });
+                worst = worst.max(nearest);
+                if step > 0 {
+                    drift = drift.max((u - v).norm() * dt);
+                }
+            }
+        }
+        println!("start found within {worst:e} m; kept velocities off by up to {drift:e} m a step");
+        assert!(worst < 1e-6, "{worst}");
+        assert!(
+            drift > 10.0 * 1e-6,
+            "the kept velocities would fail the same test: {drift}"
+        );
     }
 
     /// The boundary particles of both layers as (position, velocity, volume), in `f64`.
