@@ -72,9 +72,9 @@ enum Command {
         /// Print nothing but errors (no progress bar, no summary).
         #[arg(long)]
         quiet: bool,
-        /// Write a checkpoint every N recorded frames (0: only when interrupted).
-        #[arg(long, default_value_t = 30)]
-        checkpoint_every: u64,
+        /// Write a checkpoint every N recorded frames (default 30; 0: only when interrupted).
+        #[arg(long)]
+        checkpoint_every: Option<u64>,
         /// The checkpoint file (default: the recording's path with `.ckpt`).
         #[arg(long)]
         checkpoint: Option<PathBuf>,
@@ -439,7 +439,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                     ply: None,
                     report: None,
                     quiet,
-                    checkpoint_every: 0,
+                    checkpoint_every: Some(0),
                     checkpoint: None,
                     diffuse: DiffuseArgs {
                         diffuse_rule: Some(rule.into()),

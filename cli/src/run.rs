@@ -9,8 +9,8 @@ use crate::sim::Simulation;
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use sph_io::{
-    BackgroundRecorder, FluidFields, Frame, RecordOptions, RecordSummary, Recorder, Recording,
-    SceneMeta,
+    BackgroundRecorder, FluidFields, Frame, RecordError, RecordOptions, RecordSummary, Recorder,
+    Recording, SceneMeta,
 };
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -32,7 +32,8 @@ pub struct RunOptions {
     pub ply: Option<PathBuf>,
     pub report: Option<PathBuf>,
     pub quiet: bool,
-    pub checkpoint_every: u64,
+    /// Recorded frames between checkpoints; `None` for the default, 30.
+    pub checkpoint_every: Option<u64>,
     pub checkpoint: Option<PathBuf>,
     pub diffuse: DiffuseArgs,
 }
@@ -143,9 +144,13 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
                 || opts.fields.is_some()
                 || opts.paper_resolution
                 || opts.diffuse.any()
+                || opts.ply.is_some()
+                || opts.checkpoint.is_some()
+                || opts.checkpoint_every.is_some()
             {
                 bail!(
-                    "--resume continues the run as it was set up: only --quiet and --threads apply"
+                    "--resume continues the run as it was set up: only --quiet, --threads and \
+                     --report apply"
                 );
             }
             let ckpt = checkpoint::read(path)?;
@@ -180,7 +185,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
                 base_dir,
                 fields: fields_list(resolved.fields),
                 ply: opts.ply.clone(),
-                checkpoint_every: opts.checkpoint_every,
+                checkpoint_every: opts.checkpoint_every.unwrap_or(30),
                 checkpoint,
             };
             (settings, resolved, sim, None)
@@ -249,61 +254,81 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
     };
     let start = Instant::now();
     let mut report = Vec::new();
-    let mut handoff = Duration::ZERO;
-    if first_frame == 0 {
-        let f = sim.frame(&FrameSteps::default(), 0, handoff);
-        report.push(report_entry(&f));
-        write_ply(&settings.ply, &f, 0)?;
-        handoff = recorder.send(f)?;
-    }
     let mut outcome = Outcome::Finished;
     let mut last = first_frame.saturating_sub(1);
     let mut steps_done = 0u64;
-    'frames: for frame in first_frame.max(1)..=frames {
-        let mut steps = FrameSteps::default();
-        // Counted in the fluid's own frames, so a run resumed mid-frame ends where this one
-        // would have.
-        while sim.fluid.frames() < frame * resolved.record_every {
-            if stop.load(Ordering::SeqCst) {
-                outcome = Outcome::Interrupted;
-                break 'frames;
+    let looped = (|| -> Result<()> {
+        let mut handoff = Duration::ZERO;
+        if first_frame == 0 {
+            let f = sim.frame(&FrameSteps::default(), 0, handoff);
+            report.push(report_entry(&f));
+            write_ply(&settings.ply, &f, 0)?;
+            handoff = recorder.send(f)?;
+        }
+        'frames: for frame in first_frame.max(1)..=frames {
+            let mut steps = FrameSteps::default();
+            // Counted in the fluid's own frames, so a run resumed mid-frame ends where this
+            // one would have.
+            while sim.fluid.frames() < frame * resolved.record_every {
+                if stop.load(Ordering::SeqCst) {
+                    outcome = Outcome::Interrupted;
+                    break 'frames;
+                }
+                sim.step(&mut steps)
+                    .with_context(|| format!("simulation failed in frame {frame}"))?;
+                steps_done += 1;
             }
-            sim.step(&mut steps)
-                .with_context(|| format!("simulation failed in frame {frame}"))?;
-            steps_done += 1;
-        }
-        let t = Instant::now();
-        let f = sim.frame(&steps, frame, handoff);
-        report.push(report_entry(&f));
-        write_ply(&settings.ply, &f, frame)?;
-        let d = f.stats.diffuse;
-        recorder.send(f)?;
-        handoff = t.elapsed();
-        last = frame;
-        let elapsed = start.elapsed().as_secs_f64();
-        bar.set_position(frame);
-        bar.set_message(format!(
-            "t {:.3} s  {:.0} steps/s  fluid {}  diffuse {}",
-            sim.fluid.time(),
-            steps_done as f64 / elapsed.max(1e-9),
-            sim.fluid.positions().len(),
-            d.spray + d.foam + d.bubble
-        ));
-        if !opts.quiet && !interactive && (frame % (frames / 10).max(1) == 0 || frame == frames) {
-            eprintln!(
-                "frame {frame}/{frames}  t = {:.3} s  {:.1} s elapsed  diffuse {}/{}/{}",
+            let t = Instant::now();
+            let f = sim.frame(&steps, frame, handoff);
+            report.push(report_entry(&f));
+            write_ply(&settings.ply, &f, frame)?;
+            let d = f.stats.diffuse;
+            recorder.send(f)?;
+            handoff = t.elapsed();
+            last = frame;
+            let elapsed = start.elapsed().as_secs_f64();
+            bar.set_position(frame);
+            bar.set_message(format!(
+                "t {:.3} s  {:.0} steps/s  fluid {}  diffuse {}",
                 sim.fluid.time(),
-                elapsed,
-                d.spray,
-                d.foam,
-                d.bubble
-            );
+                steps_done as f64 / elapsed.max(1e-9),
+                sim.fluid.positions().len(),
+                d.spray + d.foam + d.bubble
+            ));
+            if !opts.quiet && !interactive && (frame % (frames / 10).max(1) == 0 || frame == frames)
+            {
+                eprintln!(
+                    "frame {frame}/{frames}  t = {:.3} s  {:.1} s elapsed  diffuse {}/{}/{}",
+                    sim.fluid.time(),
+                    elapsed,
+                    d.spray,
+                    d.foam,
+                    d.bubble
+                );
+            }
+            if settings.checkpoint_every > 0
+                && frame % settings.checkpoint_every == 0
+                && frame < frames
+            {
+                recorder.sync()?;
+                save_checkpoint(&settings, &sim, frame)?;
+            }
         }
-        if settings.checkpoint_every > 0 && frame % settings.checkpoint_every == 0 && frame < frames
-        {
-            recorder.sync()?;
-            save_checkpoint(&settings, &sim, frame)?;
-        }
+        Ok(())
+    })();
+    if let Err(e) = looped {
+        bar.finish_and_clear();
+        // The recording is closed either way, with every frame sent before the error. If the
+        // writer had stopped, its own error is the cause.
+        let closed = recorder.finish();
+        let stopped = matches!(e.downcast_ref(), Some(RecordError::Stopped));
+        return Err(match closed {
+            Err(cause) if stopped => anyhow::Error::new(cause).context("the recording failed"),
+            _ => e.context(format!(
+                "{} holds the frames recorded before the error",
+                writing.display()
+            )),
+        });
     }
     bar.finish_and_clear();
     let summary = recorder.finish().context("the recording failed")?;
@@ -332,7 +357,9 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
             );
         }
         Outcome::Finished => {
-            if settings.checkpoint.exists() && settings.checkpoint_every > 0 {
+            // The checkpoints this run wrote, or the one it resumed from, are stale now.
+            if settings.checkpoint.exists() && (settings.checkpoint_every > 0 || recorded.is_some())
+            {
                 std::fs::remove_file(&settings.checkpoint).ok();
             }
         }

@@ -301,6 +301,51 @@ fn bad_scene_files_name_the_key_and_line() {
 }
 
 #[test]
+fn a_run_that_fails_mid_way_leaves_a_complete_recording_of_the_frames_before() {
+    // Sound at 0.5 m/s cannot hold a 0.8 m column: a particle is compressed past 30% within
+    // a few frames.
+    let text = GOOD
+        .replacen("duration = 0.2", "duration = 1.0\nspeed_of_sound = 0.5", 1)
+        .replacen("max = [0.4, 0.4, 0.4]", "max = [0.4, 0.8, 0.4]", 1);
+    let file = temp("fails.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = temp("fails.mcap");
+    let o = sph()
+        .arg("run")
+        .arg(&file)
+        .arg("--quiet")
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("compressed by"), "{err}");
+    assert!(err.contains("holds the frames recorded before the error"), "{err}");
+    let recorded = frames(&out);
+    assert!(!recorded.is_empty() && recorded.len() < 30, "{} frames", recorded.len());
+}
+
+#[test]
+fn resume_refuses_the_options_of_a_new_run() {
+    for flags in [
+        &["--checkpoint-every", "5"][..],
+        &["--ply", "frames"],
+        &["--checkpoint", "other.ckpt"],
+        &["--duration", "2"],
+    ] {
+        let o = sph()
+            .args(["run", "--resume", "nowhere.ckpt"])
+            .args(flags)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{flags:?}: {err}");
+        assert!(err.contains("--resume continues the run as it was set up"), "{err}");
+    }
+}
+
+#[test]
 fn dfsph_settings_in_a_scene_reach_the_solver() {
     // One CG update a solve at most: each step's projection takes exactly one (its minimum),
     // the density solve at most one.
