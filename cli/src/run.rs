@@ -69,6 +69,39 @@ fn located(origin: &str, text: Option<&str>, e: SceneError) -> anyhow::Error {
     }
 }
 
+/// The scene keys the command line's flags set, with their flags: an error in one of them
+/// names the flag, not the scene file's line.
+fn overridden(opts: &RunOptions) -> Vec<(&'static str, &'static str)> {
+    [
+        (
+            opts.particle_radius.is_some(),
+            "simulation.particle_radius",
+            "--particle-radius",
+        ),
+        (opts.duration.is_some(), "simulation.duration", "--duration"),
+        (opts.solver.is_some(), "simulation.solver", "--solver"),
+        (opts.fps.is_some(), "simulation.fps", "--fps"),
+        (opts.out.is_some(), "output.path", "--out"),
+        (opts.fields.is_some(), "output.fields", "--fields"),
+    ]
+    .into_iter()
+    .filter_map(|(given, key, flag)| given.then_some((key, flag)))
+    .collect()
+}
+
+/// [`located`], unless the error is in a key a flag set: then it names the flag.
+fn located_or_flag(
+    origin: &str,
+    text: Option<&str>,
+    flags: &[(&str, &str)],
+    e: SceneError,
+) -> anyhow::Error {
+    match flags.iter().find(|(key, _)| e.key == *key) {
+        Some((_, flag)) => anyhow!("`{flag}`: {}", e.reason),
+        None => located(origin, text, e),
+    }
+}
+
 /// The scene the options name, with the command line's overrides applied.
 fn load_scene(opts: &RunOptions, target: &str) -> Result<(Scene, String, PathBuf, Option<String>)> {
     let is_file = target.ends_with(".toml") || Path::new(target).exists();
@@ -170,11 +203,12 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
             } else {
                 "preset"
             };
+            let flags = overridden(&opts);
             let resolved = scene
                 .resolve(&default_name, &base_dir)
-                .map_err(|e| located(origin, text.as_deref(), e))?;
-            let sim =
-                Simulation::build(&resolved).map_err(|e| located(origin, text.as_deref(), e))?;
+                .map_err(|e| located_or_flag(origin, text.as_deref(), &flags, e))?;
+            let sim = Simulation::build(&resolved)
+                .map_err(|e| located_or_flag(origin, text.as_deref(), &flags, e))?;
             let checkpoint = opts
                 .checkpoint
                 .clone()

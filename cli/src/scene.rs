@@ -397,7 +397,8 @@ pub fn config_key(field: &str) -> String {
     ];
     if simulation.contains(&field) {
         format!("simulation.{field}")
-    } else if field == "dt_max" {
+    } else if field == "dt_max" || field == "dt_min" {
+        // A scene sets no `dt_min`: a bound below it is `max_dt`'s fault.
         "simulation.max_dt".into()
     } else if field == "frame_interval" {
         "simulation.fps".into()

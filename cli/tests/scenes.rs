@@ -240,6 +240,12 @@ fn bad_scene_files_name_the_key_and_line() {
             Some(7),
         ),
         (
+            "a step bound below the solver's least step",
+            "duration = 0.2",
+            &["duration = 0.2\nmax_dt = 1e-8"],
+            Some(5),
+        ),
+        (
             "foam buoyancy, which eq. 27 does not have",
             "duration = 0.2",
             &["duration = 0.2\n[diffuse.foam]\nk_b = 0.5"],
@@ -321,9 +327,45 @@ fn a_run_that_fails_mid_way_leaves_a_complete_recording_of_the_frames_before() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("compressed by"), "{err}");
-    assert!(err.contains("holds the frames recorded before the error"), "{err}");
+    assert!(
+        err.contains("holds the frames recorded before the error"),
+        "{err}"
+    );
     let recorded = frames(&out);
-    assert!(!recorded.is_empty() && recorded.len() < 30, "{} frames", recorded.len());
+    assert!(
+        !recorded.is_empty() && recorded.len() < 30,
+        "{} frames",
+        recorded.len()
+    );
+}
+
+#[test]
+fn a_bad_flag_is_named_not_the_scene_file() {
+    let file = temp("flags.toml");
+    std::fs::write(&file, GOOD).unwrap();
+    let out = temp("flags.mcap");
+    for (flag, value) in [
+        ("--particle-radius", "-1"),
+        ("--duration", "0"),
+        ("--fps", "0"),
+        ("--solver", "sph"),
+    ] {
+        let o = sph()
+            .arg("run")
+            .arg(&file)
+            .arg(format!("{flag}={value}"))
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{flag}: {err}");
+        assert!(
+            err.starts_with(&format!("error: `{flag}`:")),
+            "{flag}: {err}"
+        );
+        assert!(!out.exists(), "{flag}: a file was written");
+    }
 }
 
 #[test]
@@ -341,7 +383,10 @@ fn resume_refuses_the_options_of_a_new_run() {
             .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{flags:?}: {err}");
-        assert!(err.contains("--resume continues the run as it was set up"), "{err}");
+        assert!(
+            err.contains("--resume continues the run as it was set up"),
+            "{err}"
+        );
     }
 }
 
