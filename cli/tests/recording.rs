@@ -109,6 +109,36 @@ fn sigkill_leaves_frames_that_repair_recovers() {
 }
 
 #[test]
+fn files_that_are_not_recordings_are_named_so() {
+    let empty = temp("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    let text = temp("text.mcap");
+    std::fs::write(&text, b"[simulation]\nparticle_radius = 0.05\n").unwrap();
+    let out = temp("never-diffuse.mcap");
+    for (file, why) in [
+        (&empty, "the file is empty"),
+        (&text, "it does not begin with MCAP's magic bytes"),
+    ] {
+        for args in [
+            vec!["info".to_string()],
+            vec!["repair".to_string()],
+            vec![
+                "diffuse".to_string(),
+                "--output".to_string(),
+                out.display().to_string(),
+            ],
+        ] {
+            let o = sph().args(&args).arg(file).output().unwrap();
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+            assert!(err.contains("is not an MCAP recording"), "{args:?}: {err}");
+            assert!(err.contains(why), "{args:?}: {err}");
+            assert!(!out.exists(), "{args:?} wrote a file");
+        }
+    }
+}
+
+#[test]
 fn bad_input_is_refused_and_writes_nothing() {
     let out = temp("never.mcap");
     for args in [
@@ -133,7 +163,7 @@ fn bad_input_is_refused_and_writes_nothing() {
         .args(["run", "dam-break", "--particle-radius=-1"])
         .output()
         .unwrap();
-    assert!(String::from_utf8_lossy(&o.stderr).contains("particle_radius"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("`--particle-radius`"));
     // A file that is not a recording.
     let junk = temp("junk.mcap");
     std::fs::write(&junk, b"not an mcap file at all").unwrap();

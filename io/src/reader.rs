@@ -34,6 +34,14 @@ pub enum ReadError {
         /// What the MCAP reader found.
         detail: String,
     },
+    /// The file is not an MCAP file at all.
+    #[error("{path} is not an MCAP recording: {reason}")]
+    NotMcap {
+        /// The file's path.
+        path: PathBuf,
+        /// Why not.
+        reason: &'static str,
+    },
     /// A message could not be decoded.
     #[error("frame at t = {time_ns} ns, channel {topic}: {detail}")]
     Decode {
@@ -91,6 +99,22 @@ impl Recording {
         // Safety: the map is read-only; a recording being appended to by another process
         // only grows, and every read below is bounds-checked by the MCAP reader.
         let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io_err)?;
+        // MCAP's magic; a file cut inside it is a recording cut short, anything else is not a
+        // recording.
+        const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+        let reason = if map.is_empty() {
+            Some("the file is empty")
+        } else if !MAGIC.starts_with(&map[..map.len().min(MAGIC.len())]) {
+            Some("it does not begin with MCAP's magic bytes")
+        } else {
+            None
+        };
+        if let Some(reason) = reason {
+            return Err(ReadError::NotMcap {
+                path: path.to_path_buf(),
+                reason,
+            });
+        }
         Ok(Self {
             path: path.to_path_buf(),
             map: Bytes::Mapped(map),
