@@ -270,7 +270,7 @@ pub fn emit(
         })
         .collect();
     let asked: u64 = counts.iter().map(|&(_, n)| n as u64).sum();
-    let room = room.min(u64::MAX as usize) as u64;
+    let room = room as u64;
     let keep = if asked > room {
         room as f64 / asked as f64
     } else {
@@ -285,7 +285,7 @@ pub fn emit(
                 let i = i as usize;
                 let s = Stream::new(config.seed, step, i as u64);
                 let vf = fluid.velocities[i];
-                // x_f(t) = x_f(t + Δt) − Δt·v_f under symplectic Euler.
+                // x_f(t) = x_f(t + Δt) − Δt·v_f, with the step's velocities.
                 let x_prev = fluid.positions[i] - vf * dt;
                 for p in 0..n as u64 {
                     // The thinning draw, numbered from the top: apart from the placement's.
