@@ -3,12 +3,12 @@
 //! fluid's own grid; the fluid never sees it.
 
 use crate::config::{DiffuseConfig, KindParams};
-use crate::fluid::FluidState;
+use crate::fluid::{FluidColumns, FluidState};
 use crate::particles::{DiffuseParticles, Fate, Kind};
 use rayon::prelude::*;
 use sph_core::CubicSpline;
 use sph_core::grid::{CellCoord, cell_coord};
-use sph_core::lanes::{self, CellReach, GridColumns, Lane, Packed};
+use sph_core::lanes::{self, CellReach, Lane, Packed};
 use sph_core::nalgebra::Vector3;
 use std::cell::RefCell;
 
@@ -40,13 +40,6 @@ pub fn update_velocity(
 /// Diffuse particles per rayon task: they are sorted by cell, so a task packs each cell's
 /// fluid neighbourhood once for all its particles.
 const CHUNK: usize = 512;
-
-/// The fluid in its grid's order, column by column (position, velocity), kept from step to
-/// step by the caller of [`advect`] so that the pass allocates nothing once warm.
-#[derive(Clone, Debug, Default)]
-pub struct Scratch {
-    fluid: GridColumns<6>,
-}
 
 thread_local! {
     /// Fluid candidates (position, velocity) around one cell, and that cell.
@@ -99,21 +92,18 @@ fn fluid_sums(kernel: &CubicSpline, x: &Vector3<f32>, pk: &Packed<6>) -> (u32, f
 /// rather than left inside a solid; [`crate::Obstacles::path_hits`]).
 ///
 /// The particles are expected sorted by cell (the system sorts them each step): the fluid
-/// candidates around a cell are packed once ([`sph_core::lanes`]) for all the particles in
-/// it. The result does not depend on the order, only the speed does.
+/// candidates around a cell are packed once ([`sph_core::lanes`]) from `columns`, the
+/// fluid's own, for all the particles in it. The result does not depend on the order, only
+/// the speed does.
 pub fn advect(
     particles: &mut DiffuseParticles,
     fluid: &FluidState,
+    columns: &FluidColumns,
     config: &DiffuseConfig,
     dt: f32,
-    scratch: &mut Scratch,
 ) {
     let h = fluid.kernel.support_radius();
-    scratch.fluid.gather(fluid.grid, |i| {
-        let (x, v) = (fluid.positions[i], fluid.velocities[i]);
-        [x.x, x.y, x.z, v.x, v.y, v.z]
-    });
-    let columns = &scratch.fluid;
+    let columns = columns.columns();
     let (lo, hi) = (
         Vector3::from(fluid.domain.min),
         Vector3::from(fluid.domain.max),

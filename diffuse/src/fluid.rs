@@ -2,6 +2,7 @@
 //! grid, from a live [`World`] or from a recorded frame.
 
 use sph_core::grid::cell_coord;
+use sph_core::lanes::GridColumns;
 use sph_core::nalgebra::Vector3;
 use sph_core::{Aabb, Boundary, CubicSpline, Grid, World};
 
@@ -124,6 +125,35 @@ impl ObstacleSet<'_> {
                 })
             })
         })
+    }
+}
+
+/// The fluid's positions and velocities column by column in its grid's order (the points of
+/// a cell are contiguous), for the passes that read them eight at a time: the velocity
+/// difference of the emitters and the advection. Gathered once a step; 24 bytes a fluid
+/// particle, kept from step to step so that a step allocates nothing once warm.
+#[derive(Clone, Debug, Default)]
+pub struct FluidColumns(GridColumns<6>);
+
+impl FluidColumns {
+    /// The columns of `fluid`.
+    pub fn of(fluid: &FluidState) -> Self {
+        let mut c = Self::default();
+        c.gather(fluid);
+        c
+    }
+
+    /// Fills the columns from `fluid`, reusing their memory.
+    pub fn gather(&mut self, fluid: &FluidState) {
+        self.0.gather(fluid.grid, |i| {
+            let (x, v) = (fluid.positions[i], fluid.velocities[i]);
+            [x.x, x.y, x.z, v.x, v.y, v.z]
+        });
+    }
+
+    /// The columns.
+    pub(crate) fn columns(&self) -> &GridColumns<6> {
+        &self.0
     }
 }
 

@@ -2,10 +2,11 @@
 //! scheme.md §2).
 
 use crate::config::{DiffuseConfig, Range, Rule};
-use crate::fluid::FluidState;
+use crate::fluid::{FluidColumns, FluidState};
 use crate::rng::Stream;
 use crate::wave_crest;
 use rayon::prelude::*;
+use sph_core::lanes::{self, LANES, Lane};
 use sph_core::nalgebra::Vector3;
 
 /// The clamp map `φ(M, m0, m1)`: 0 for `M ≤ m0`, `(M − m0)/(m1 − m0)` up to `m1`, then 1
@@ -45,22 +46,41 @@ pub fn difference_weight(r: f32, h: f32) -> f32 {
     if r < h { 1.0 - r / h } else { 0.0 }
 }
 
-/// The velocity difference `v_i^diff = Σ_j |v_ij| λ_ij W^D_ij` over fluid neighbours
-/// (eq. 13).
-pub fn velocity_difference(fluid: &FluidState, i: usize) -> f32 {
+/// The velocity difference `v_i^diff = Σ_j |v_ij| λ_ij W^D_ij` over the fluid neighbours
+/// `j ≠ i` within `h` (eq. 13), with `|v_ij| λ_ij = |v_ij| − v_ij·x_ij/|x_ij|` (eq. 12 with
+/// the norms multiplied out). The candidates of the 27 cells around `i` are read from
+/// `columns` eight at a time, without a branch on them; each lane adds its own partial sum
+/// and the lanes are added in order, so the value does not depend on the threads. (The
+/// scalar loop through the grid's index order took about 1 ms of a 59,000-particle dam
+/// break's step for the some 6,000 emitters that pass the energy draw.)
+pub fn velocity_difference(fluid: &FluidState, columns: &FluidColumns, i: usize) -> f32 {
+    let cols = columns.columns();
     let h = fluid.kernel.support_radius();
-    let vi = fluid.velocities[i];
-    let mut sum = 0.0;
-    fluid.for_each_neighbor(i, |j, xij, r| {
-        let vij = vi - fluid.velocities[j];
-        let speed = vij.norm();
-        if speed > 0.0 {
-            // λ = 1 − v̂·x̂ with the norms already known.
-            let lambda = 1.0 - vij.dot(&xij) / (speed * r);
-            sum += speed * lambda * difference_weight(r, h);
+    let (xi, vi) = (fluid.positions[i], fluid.velocities[i]);
+    let splat = |v: &Vector3<f32>| (Lane::splat(v.x), Lane::splat(v.y), Lane::splat(v.z));
+    let ((px, py, pz), (qx, qy, qz)) = (splat(&xi), splat(&vi));
+    let (h2, inv_h) = (Lane::splat(h * h), Lane::splat(1.0 / h));
+    let lane = Lane::new(std::array::from_fn(|l| l as f32));
+    let grid = fluid.grid;
+    let mut sum = Lane::ZERO;
+    for &c in grid.cells_around(grid.coord(grid.cell_of(i))).iter() {
+        let range = grid.cell_range(c as usize);
+        for s in range.clone().step_by(LANES) {
+            let [bx, by, bz, bvx, bvy, bvz] = cols.lanes_at(s);
+            let (dx, dy, dz) = (px - bx, py - by, pz - bz);
+            let r2 = dx * dx + dy * dy + dz * dz;
+            let inside = r2.simd_lt(h2)
+                & r2.simd_gt(Lane::ZERO)
+                & lane.simd_lt(Lane::splat((range.end - s) as f32));
+            let (ux, uy, uz) = (qx - bvx, qy - bvy, qz - bvz);
+            let r = r2.sqrt();
+            let speed = (ux * ux + uy * uy + uz * uz).sqrt();
+            let closing = (ux * dx + uy * dy + uz * dz) / r;
+            let term = (speed - closing) * (Lane::ONE - r * inv_h);
+            sum += inside.bitselect(term, Lane::ZERO);
         }
-    });
-    sum
+    }
+    lanes::sum(sum)
 }
 
 /// The energy factor `φ(E_i)` of fluid particle `i`: an upper bound of its rate `R_D`.
@@ -75,6 +95,7 @@ pub fn energy_factor(fluid: &FluidState, config: &DiffuseConfig, i: usize) -> f3
 #[inline]
 pub fn rate(
     fluid: &FluidState,
+    columns: &FluidColumns,
     config: &DiffuseConfig,
     normals: Option<&[Option<Vector3<f32>>]>,
     i: usize,
@@ -85,7 +106,8 @@ pub fn rate(
     }
     match (config.rule, normals) {
         (Rule::Entropy, _) => {
-            energy * clamp_map(velocity_difference(fluid, i), config.velocity_difference)
+            let v_diff = velocity_difference(fluid, columns, i);
+            energy * clamp_map(v_diff, config.velocity_difference)
         }
         (Rule::WaveCrest, Some(n)) => {
             energy * clamp_map(wave_crest::potential(fluid, n, i), config.wave_crest)
@@ -102,9 +124,14 @@ pub fn normals_for(
     matches!(config.rule, Rule::WaveCrest).then(|| wave_crest::surface_normals(fluid))
 }
 
-/// The generation rate `R_D` of every fluid particle (eq. 15). A particle with `R_D > 0` is an
-/// emitter.
-pub fn emission_rates(fluid: &FluidState, config: &DiffuseConfig, rates: &mut Vec<f32>) {
+/// The generation rate `R_D` of every fluid particle (eq. 15), with the fluid's `columns`. A
+/// particle with `R_D > 0` is an emitter.
+pub fn emission_rates(
+    fluid: &FluidState,
+    columns: &FluidColumns,
+    config: &DiffuseConfig,
+    rates: &mut Vec<f32>,
+) {
     rates.resize(fluid.len(), 0.0);
     let normals = normals_for(fluid, config);
     rates
@@ -114,6 +141,7 @@ pub fn emission_rates(fluid: &FluidState, config: &DiffuseConfig, rates: &mut Ve
         .for_each(|(i, r)| {
             *r = rate(
                 fluid,
+                columns,
                 config,
                 normals.as_deref(),
                 i,
@@ -205,6 +233,8 @@ pub enum Rates<'a> {
     OnDemand {
         /// The wave-crest rule's normals.
         normals: Option<&'a [Option<Vector3<f32>>]>,
+        /// The fluid's columns.
+        columns: &'a FluidColumns,
     },
 }
 
@@ -249,7 +279,7 @@ pub fn emit(
                 let u = Stream::new(config.seed, step, i as u64).uniform(0);
                 let r = match *rates {
                     Rates::Known(r) => r[i],
-                    Rates::OnDemand { normals } => {
+                    Rates::OnDemand { normals, columns } => {
                         let energy = energy_factor(fluid, config, i);
                         // The bound in the order `emission_count` multiplies, so that
                         // `R_D ≤ φ(E)` gives `n_d ≤ bound` after rounding too.
@@ -257,7 +287,7 @@ pub fn emit(
                         if energy == 0.0 || (bound < 1.0 && u >= bound) {
                             return None;
                         }
-                        rate(fluid, config, normals, i, energy)
+                        rate(fluid, columns, config, normals, i, energy)
                     }
                 };
                 let n = if r > 0.0 {
@@ -346,6 +376,65 @@ mod tests {
         assert!((approach_weight(&v, &x) - 1.5).abs() < 1e-6);
         assert_eq!(approach_weight(&Vector3::zeros(), &x), 0.0);
         assert_eq!(approach_weight(&x, &Vector3::zeros()), 0.0);
+    }
+
+    /// The lane sum against eq. 13 summed pair by pair in `f64` with the weights of eqs. 11
+    /// and 12, on a jittered block with a shear and a converging flow, coincident pairs and
+    /// a particle at rest among moving ones.
+    #[test]
+    fn velocity_difference_is_eq_13_pair_by_pair() {
+        use sph_core::{Aabb, CubicSpline, Grid};
+        let (r, h) = (0.01_f32, 0.04_f32);
+        let mut s = 99_u32;
+        let mut jitter = || {
+            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            ((s >> 8) as f32 / (1 << 24) as f32 - 0.5) * 0.5 * r
+        };
+        let mut x = Vec::new();
+        for k in 0..12 * 12 * 12 {
+            let (a, b, c) = (k % 12, k / 12 % 12, k / 144);
+            let p = Vector3::new(a as f32, b as f32, c as f32) * (2.0 * r);
+            x.push(p + Vector3::new(jitter(), jitter(), jitter()));
+        }
+        x[500] = x[501];
+        let mut v: Vec<Vector3<f32>> = x
+            .iter()
+            .map(|p| Vector3::new(3.0 * p.y, -2.0 * (p.x - 0.1), 0.5))
+            .collect();
+        v[777] = Vector3::zeros();
+        let mut grid = Grid::new(h);
+        grid.build(&x);
+        let fluid = FluidState {
+            positions: &x,
+            velocities: &v,
+            densities: None,
+            rest_density: 1000.0,
+            grid: &grid,
+            kernel: CubicSpline::new(h),
+            particle_radius: r,
+            particle_mass: 1.0,
+            gravity: Vector3::zeros(),
+            domain: Aabb::new([-1.0; 3], [1.0; 3]),
+            obstacles: None,
+        };
+        let columns = FluidColumns::of(&fluid);
+        for i in [0, 500, 501, 777, 900, x.len() - 1] {
+            let mut exact = 0.0_f64;
+            for j in 0..x.len() {
+                let (xij, vij) = (x[i] - x[j], v[i] - v[j]);
+                let d = xij.norm();
+                if j != i && d > 0.0 && d < h {
+                    let w = approach_weight(&vij, &xij) * difference_weight(d, h);
+                    exact += (vij.norm() * w) as f64;
+                }
+            }
+            let got = velocity_difference(&fluid, &columns, i) as f64;
+            assert!(exact > 0.0, "particle {i} has moving neighbours");
+            assert!(
+                (got - exact).abs() <= 1e-5 * exact,
+                "particle {i}: {got} against {exact}"
+            );
+        }
     }
 
     #[test]

@@ -26,7 +26,7 @@ pub mod two_way;
 pub mod wave_crest;
 
 pub use config::{DiffuseConfig, DiffuseConfigError, KindParams, Range, Rule};
-pub use fluid::{FluidState, ObstacleSet, Obstacles};
+pub use fluid::{FluidColumns, FluidState, ObstacleSet, Obstacles};
 pub use particles::{DiffuseParticles, Fate, Kind, Removed};
 
 use generation::NewParticle;
@@ -83,7 +83,7 @@ pub struct DiffuseSystem {
     two_way_grid: Option<sph_core::Grid>,
     two_way_counts: Vec<u32>,
     sort_keys: Vec<u64>,
-    advection: advection::Scratch,
+    columns: FluidColumns,
     sort_spare: Vec<u64>,
 }
 
@@ -100,7 +100,7 @@ impl DiffuseSystem {
             two_way_grid: None,
             two_way_counts: Vec::new(),
             sort_keys: Vec::new(),
-            advection: Default::default(),
+            columns: FluidColumns::default(),
             sort_spare: Vec::new(),
         })
     }
@@ -180,14 +180,20 @@ impl DiffuseSystem {
     /// particles (the new ones included, as Algorithm 1 does), then deletion.
     pub fn step(&mut self, fluid: &FluidState, dt: f32) -> DiffuseStepStats {
         let start = Instant::now();
-        if self.config.rule == Rule::None {
-            return self.advance(fluid, dt, start, None);
-        }
-        let normals = generation::normals_for(fluid, &self.config);
-        let rates = generation::Rates::OnDemand {
-            normals: normals.as_deref(),
+        let mut columns = std::mem::take(&mut self.columns);
+        columns.gather(fluid);
+        let stats = if self.config.rule == Rule::None {
+            self.advance(fluid, &columns, dt, start, None)
+        } else {
+            let normals = generation::normals_for(fluid, &self.config);
+            let rates = generation::Rates::OnDemand {
+                normals: normals.as_deref(),
+                columns: &columns,
+            };
+            self.advance(fluid, &columns, dt, start, Some(rates))
         };
-        self.advance(fluid, dt, start, Some(rates))
+        self.columns = columns;
+        stats
     }
 
     /// Computes the generation rates of the fluid's current state, for [`Self::advance_with_rates`].
@@ -197,7 +203,10 @@ impl DiffuseSystem {
                 self.rates.clear();
                 self.rates.resize(fluid.len(), 0.0);
             }
-            _ => generation::emission_rates(fluid, &self.config, &mut self.rates),
+            _ => {
+                self.columns.gather(fluid);
+                generation::emission_rates(fluid, &self.columns, &self.config, &mut self.rates)
+            }
         }
     }
 
@@ -208,20 +217,27 @@ impl DiffuseSystem {
     /// If the rates were computed for a fluid of another size.
     pub fn advance_with_rates(&mut self, fluid: &FluidState, dt: f32) -> DiffuseStepStats {
         assert_eq!(self.rates.len(), fluid.len(), "compute_rates first");
+        let start = Instant::now();
         let rates = std::mem::take(&mut self.rates);
+        let mut columns = std::mem::take(&mut self.columns);
+        columns.gather(fluid);
         let stats = self.advance(
             fluid,
+            &columns,
             dt,
-            Instant::now(),
+            start,
             Some(generation::Rates::Known(&rates)),
         );
         self.rates = rates;
+        self.columns = columns;
         stats
     }
 
+    /// Generation, advection and deletion, with the fluid's `columns` gathered.
     fn advance(
         &mut self,
         fluid: &FluidState,
+        columns: &FluidColumns,
         dt: f32,
         start: Instant,
         rates: Option<generation::Rates>,
@@ -254,13 +270,7 @@ impl DiffuseSystem {
             &mut self.sort_keys,
             &mut self.sort_spare,
         );
-        advection::advect(
-            &mut self.particles,
-            fluid,
-            &self.config,
-            dt,
-            &mut self.advection,
-        );
+        advection::advect(&mut self.particles, fluid, columns, &self.config, dt);
         stats.removed = self.particles.compact();
         stats.removed.hit_boundary += inside_body;
         stats.live = self.counts();

@@ -200,6 +200,16 @@ impl<const K: usize> GridColumns<K> {
         });
     }
 
+    /// The attributes of the points `s..s + LANES` in the grid's order, one lane a column
+    /// (past the last point, the padding block, zeros).
+    ///
+    /// # Panics
+    /// If `s` lies past the last point.
+    #[inline(always)]
+    pub fn lanes_at(&self, s: usize) -> [Lane; K] {
+        std::array::from_fn(|a| Lane::new(self.cols[a][s..s + LANES].try_into().expect("a lane")))
+    }
+
     /// Packs the points of `grid`'s `cells` within `reach` (their attributes, in the grid's
     /// order), eight candidates at a time: one lane test and one permutation per column for
     /// each block ([`compress`]), with no branch on the candidates.
@@ -210,9 +220,7 @@ impl<const K: usize> GridColumns<K> {
         for &c in cells {
             let range = grid.cell_range(c as usize);
             for s in range.clone().step_by(LANES) {
-                let block: [Lane; K] = std::array::from_fn(|a| {
-                    Lane::new(self.cols[a][s..s + LANES].try_into().expect("a lane"))
-                });
+                let block = self.lanes_at(s);
                 let tail = (range.end - s).min(LANES);
                 let mask = reach.holds_lanes(block[0], block[1], block[2]) & ((1 << tail) - 1);
                 k += compress(block, mask, out.each_mut().map(|o| &mut o[k..]));

@@ -303,7 +303,8 @@ fn dam_break_emission_concentrates_at_the_impact() {
     while world.time() < 0.6 {
         let dt = world.step().unwrap().dt;
         let fluid = FluidState::of_world(&world);
-        sph_diffuse::generation::emission_rates(&fluid, sys.config(), &mut rates);
+        let columns = sph_diffuse::FluidColumns::of(&fluid);
+        sph_diffuse::generation::emission_rates(&fluid, &columns, sys.config(), &mut rates);
         for (x, &r) in fluid.positions.iter().zip(&rates) {
             let n = (r * sys.config().k_max * dt) as f64;
             total += n;
@@ -427,7 +428,8 @@ fn skipping_hopeless_emitters_changes_nothing() {
     for step in 0..400 {
         let dt = world.step().unwrap().dt;
         let fluid = FluidState::of_world(&world);
-        emission_rates(&fluid, &config, &mut rates);
+        let columns = sph_diffuse::FluidColumns::of(&fluid);
+        emission_rates(&fluid, &columns, &config, &mut rates);
         emit(
             &fluid,
             &config,
@@ -440,7 +442,10 @@ fn skipping_hopeless_emitters_changes_nothing() {
         emit(
             &fluid,
             &config,
-            Rates::OnDemand { normals: None },
+            Rates::OnDemand {
+                normals: None,
+                columns: &columns,
+            },
             dt,
             step,
             usize::MAX,
