@@ -43,7 +43,7 @@ fn sample_recorded(shape: &Shape, sampling: &Sampling) -> Result<Vec<Vector3<f32
         Shape::Mesh {
             vertices,
             triangles,
-        } => SharedShape::trimesh(
+        } => crate::sim::mesh_shape(
             vertices.iter().map(|&v| Vector::from(v)).collect(),
             triangles.clone(),
         )

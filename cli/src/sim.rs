@@ -274,13 +274,23 @@ fn mesh(
         vertices: v.iter().map(|p| (*p).into()).collect(),
         triangles: t.clone(),
     };
-    let shape = SharedShape::trimesh_with_flags(
-        v,
-        t,
+    let shape = mesh_shape(v, t)
+        .map_err(|e| SceneError::new(key, format!("not a usable triangle mesh: {e}")))?;
+    Ok((shape, recorded))
+}
+
+/// The collider of an outward-oriented triangle mesh, its duplicate vertices merged (an OBJ
+/// with split normals repeats each corner once per face), as a run builds it and as the
+/// offline pass rebuilds it from the recording.
+pub fn mesh_shape(
+    vertices: Vec<Vector>,
+    triangles: Vec<[u32; 3]>,
+) -> Result<SharedShape, rapier3d::parry::shape::TriMeshBuilderError> {
+    SharedShape::trimesh_with_flags(
+        vertices,
+        triangles,
         TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES,
     )
-    .map_err(|e| SceneError::new(key, format!("not a usable triangle mesh: {e}")))?;
-    Ok((shape, recorded))
 }
 
 /// A closed torus about `y` (ring radius `big`, tube radius `small`), its edges no longer

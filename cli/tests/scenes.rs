@@ -447,6 +447,36 @@ fn a_mesh_body_from_an_obj_file() {
         }
         other => panic!("recorded as {other:?}"),
     }
+    // An OBJ with each face's corners written apart (split normals) runs, and the offline
+    // pass rebuilds its body from the recording the same way.
+    let mut split = String::new();
+    let corners = [
+        [1, 5, 3],
+        [3, 5, 2],
+        [2, 5, 4],
+        [4, 5, 1],
+        [1, 3, 6],
+        [3, 2, 6],
+        [2, 4, 6],
+        [4, 1, 6],
+    ];
+    let points = ["1 0 0", "-1 0 0", "0 1 0", "0 -1 0", "0 0 1", "0 0 -1"];
+    for (f, face) in corners.iter().enumerate() {
+        for &c in face {
+            split += &format!("v {}\n", points[c - 1]);
+        }
+        split += &format!("f {} {} {}\n", 3 * f + 1, 3 * f + 2, 3 * f + 3);
+    }
+    std::fs::write(dir.join("gem.obj"), split).unwrap();
+    run_quietly(&file, &out);
+    let o = sph()
+        .arg("diffuse")
+        .arg(&out)
+        .arg("--output")
+        .arg(dir.join("mesh-offline.mcap"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // An open mesh is refused, naming the body.
     std::fs::write(dir.join("gem.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
     let o = sph()
