@@ -259,11 +259,15 @@ pub struct Stats {
 pub fn read_stats(path: &Path) -> Result<Stats> {
     let recording = Recording::open(path)?;
     let all = recording.read_all();
-    if let Some(e) = &all.error {
-        bail!("{}: {e}", path.display());
-    }
-    if all.frames.is_empty() {
-        bail!("{}: no frame", path.display());
+    match (&all.error, all.frames.len()) {
+        (Some(e), 0) => bail!("{}: {e}", path.display()),
+        (None, 0) => bail!("{}: no frame", path.display()),
+        // A run killed mid-way: its complete frames are plotted.
+        (Some(e), n) => eprintln!(
+            "warning: {}: {e}; plotting its {n} complete frames (`sph repair` closes the file)",
+            path.display()
+        ),
+        (None, _) => {}
     }
     let rule = recording.scene().and_then(|m| {
         let scene = crate::scene::Scene::parse(&m.config, "scene").ok()?;
@@ -341,7 +345,9 @@ pub fn charts_of(s: &Stats) -> Vec<Chart> {
         },
     ];
     type Phase = (&'static str, fn(&sph_io::PhaseMs) -> f64);
-    let phases: [Phase; 9] = [
+    // The phases of a frame's time; the two-way search is a baseline timed beside it
+    // (Figure 16), not part of it.
+    let phases: [Phase; 8] = [
         ("neighbours", |p| p.neighbours),
         ("density", |p| p.density),
         ("forces", |p| p.forces),
@@ -349,7 +355,6 @@ pub fn charts_of(s: &Stats) -> Vec<Chart> {
         ("rigid coupling", |p| p.rigid_coupling),
         ("diffuse generation", |p| p.diffuse_generation),
         ("diffuse advection", |p| p.diffuse_advection),
-        ("two-way search", |p| p.two_way_search),
         ("recording", |p| p.recording),
     ];
     charts.push(Chart {

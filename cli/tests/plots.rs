@@ -107,6 +107,22 @@ fn plots_are_well_formed_and_match_the_stats() {
                 );
             }
         }
+        // The stacked phases add up to the frame's time; the two-way baseline is not one.
+        let phases = data[format!("{rule}/phases_stacked")]["series"]
+            .as_array()
+            .unwrap();
+        assert!(phases.iter().all(|s| s["label"] != "two-way search"));
+        for (i, f) in stats.iter().enumerate() {
+            let sum: f64 = phases
+                .iter()
+                .map(|s| s["points"][i][1].as_f64().unwrap())
+                .sum();
+            let want = f.phase_ms.total();
+            assert!(
+                (sum - want).abs() <= 1e-9 * want.max(1.0),
+                "{sum} vs {want}"
+            );
+        }
         let total: Vec<f64> = stats
             .iter()
             .map(|f| (f.diffuse.spray + f.diffuse.foam + f.diffuse.bubble) as f64)
@@ -117,6 +133,24 @@ fn plots_are_well_formed_and_match_the_stats() {
         let got: Vec<f64> = compared.iter().map(|p| p[1].as_f64().unwrap()).collect();
         assert_eq!(got, total);
     }
+    // A recording cut short (a killed run) is plotted from its complete frames, with a
+    // warning that names the repair.
+    let bytes = std::fs::read(&recordings[0]).unwrap();
+    let cut = temp("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let o = sph()
+        .arg("plot")
+        .arg(&cut)
+        .arg("--out")
+        .arg(temp("cut-plots"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("warning:") && err.contains("sph repair"),
+        "{err}"
+    );
     // A file that is not a recording is an error, not a panic.
     let junk = temp("junk.mcap");
     std::fs::write(&junk, b"nope").unwrap();
