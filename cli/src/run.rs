@@ -296,7 +296,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
         if first_frame == 0 {
             let f = sim.frame(&FrameSteps::default(), 0, handoff);
             report.push(report_entry(&f));
-            write_ply(&settings.ply, &f, 0)?;
+            write_ply(&settings.ply, &f, 0, resolved.fields)?;
             handoff = recorder.send(f)?;
         }
         'frames: for frame in first_frame.max(1)..=frames {
@@ -315,7 +315,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
             let t = Instant::now();
             let f = sim.frame(&steps, frame, handoff);
             report.push(report_entry(&f));
-            write_ply(&settings.ply, &f, frame)?;
+            write_ply(&settings.ply, &f, frame, resolved.fields)?;
             let d = f.stats.diffuse;
             recorder.send(f)?;
             handoff = t.elapsed();
@@ -487,6 +487,11 @@ fn report_entry(f: &Frame) -> serde_json::Value {
         "frame": f.stats.frame,
         "time_ns": f.time_ns,
         "fluid_count": fluid.positions.len(),
+        "diffuse": {
+            "spray": f.stats.diffuse.spray,
+            "foam": f.stats.diffuse.foam,
+            "bubble": f.stats.diffuse.bubble,
+        },
         "first_point": fluid.positions.first(),
         "bodies": f.bodies.iter().map(|b| &b.name).collect::<Vec<_>>(),
     })
@@ -509,31 +514,51 @@ fn write_report(
         .with_context(|| format!("cannot write {}", path.display()))
 }
 
-fn write_ply(dir: &Option<PathBuf>, f: &Frame, frame: u64) -> Result<()> {
+/// Writes frame `frame` as PLY point clouds into `dir`: the fluid's recorded `fields`
+/// (`frame_NNNNN.ply`) and, when there is a diffuse pass, the diffuse particles
+/// (`diffuse_NNNNN.ply`: `x y z vx vy vz lifetime kind`, `kind` 0 spray, 1 foam, 2 bubble).
+fn write_ply(dir: &Option<PathBuf>, f: &Frame, frame: u64, fields: FluidFields) -> Result<()> {
     let Some(dir) = dir else { return Ok(()) };
-    let fluid = f.fluid.as_ref().expect("every frame has fluid");
+    let write = |name: String, columns: &[(&str, Vec<f32>)]| {
+        let fields: Vec<sph_io::ply::Field> = columns
+            .iter()
+            .map(|(name, values)| sph_io::ply::Field { name, values })
+            .collect();
+        let path = dir.join(name);
+        sph_io::ply::write_points(&path, &fields)
+            .with_context(|| format!("cannot write {}", path.display()))
+    };
     let col = |k: usize, v: &[[f32; 3]]| v.iter().map(|p| p[k]).collect::<Vec<f32>>();
+    let fluid = f.fluid.as_ref().expect("every frame has fluid");
     let mut columns: Vec<(&str, Vec<f32>)> = vec![
         ("x", col(0, &fluid.positions)),
         ("y", col(1, &fluid.positions)),
         ("z", col(2, &fluid.positions)),
     ];
-    if let Some(v) = &fluid.velocities {
+    if let Some(v) = fluid.velocities.as_ref().filter(|_| fields.velocity) {
         columns.extend([("vx", col(0, v)), ("vy", col(1, v)), ("vz", col(2, v))]);
     }
-    if let Some(d) = &fluid.densities {
+    if let Some(d) = fluid.densities.as_ref().filter(|_| fields.density) {
         columns.push(("density", d.clone()));
     }
-    if let Some(p) = &fluid.pressures {
+    if let Some(p) = fluid.pressures.as_ref().filter(|_| fields.pressure) {
         columns.push(("pressure", p.clone()));
     }
-    let fields: Vec<sph_io::ply::Field> = columns
-        .iter()
-        .map(|(name, values)| sph_io::ply::Field { name, values })
-        .collect();
-    let path = dir.join(format!("frame_{frame:05}.ply"));
-    sph_io::ply::write_points(&path, &fields)
-        .with_context(|| format!("cannot write {}", path.display()))
+    write(format!("frame_{frame:05}.ply"), &columns)?;
+    if let Some(d) = &f.diffuse {
+        let columns = [
+            ("x", col(0, &d.positions)),
+            ("y", col(1, &d.positions)),
+            ("z", col(2, &d.positions)),
+            ("vx", col(0, &d.velocities)),
+            ("vy", col(1, &d.velocities)),
+            ("vz", col(2, &d.velocities)),
+            ("lifetime", d.lifetimes.clone()),
+            ("kind", d.kinds.iter().map(|&k| k as u8 as f32).collect()),
+        ];
+        write(format!("diffuse_{frame:05}.ply"), &columns)?;
+    }
+    Ok(())
 }
 
 fn print_summary(

@@ -322,6 +322,15 @@ impl Scene {
         let mut names = std::collections::HashSet::new();
         for (k, b) in self.body.iter().enumerate() {
             b.validate(&format!("body[{k}]"))?;
+            if b.name == sph_io::channels::DOMAIN_ENTITY {
+                return Err(SceneError::new(
+                    format!("body[{k}].name"),
+                    format!(
+                        "`{}` names the domain's box in the recording's /bodies",
+                        b.name
+                    ),
+                ));
+            }
             if !names.insert(b.name.as_str()) {
                 return Err(SceneError::new(
                     format!("body[{k}].name"),

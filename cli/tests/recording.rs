@@ -108,6 +108,81 @@ fn sigkill_leaves_frames_that_repair_recovers() {
     assert!(sph().arg("info").arg(&fixed).status().unwrap().success());
 }
 
+/// The PLY header's vertex count and property names.
+fn ply_header(path: &Path) -> (usize, Vec<String>) {
+    let bytes = std::fs::read(path).unwrap();
+    let end = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .expect("a PLY header");
+    let header = String::from_utf8_lossy(&bytes[..end]).into_owned();
+    let count = header
+        .lines()
+        .find_map(|l| l.strip_prefix("element vertex "))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let names = header
+        .lines()
+        .filter_map(|l| l.strip_prefix("property float "))
+        .map(String::from)
+        .collect::<Vec<_>>();
+    assert_eq!(
+        bytes.len() - end - 11,
+        4 * count * names.len(),
+        "{}",
+        path.display()
+    );
+    (count, names)
+}
+
+#[test]
+fn ply_frames_and_the_report_hold_the_recorded_fields_and_the_diffuse_particles() {
+    let out = temp("ply.mcap");
+    let dir = temp("ply");
+    let o = sph()
+        .args([
+            "run",
+            "moving-cylinders",
+            "--particle-radius",
+            "3",
+            "--duration",
+            "0.8",
+        ])
+        .args(["--quiet", "--fields", "position,density", "--out"])
+        .arg(&out)
+        .arg("--ply")
+        .arg(&dir)
+        .arg("--report")
+        .arg(temp("ply-report.json"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let frames = Recording::open(&out).unwrap().read_all().frames;
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(temp("ply-report.json")).unwrap()).unwrap();
+    let entries = report["frames"].as_array().unwrap();
+    assert_eq!(entries.len(), frames.len());
+    for (e, f) in entries.iter().zip(&frames) {
+        let d = &f.stats.diffuse;
+        assert_eq!(e["diffuse"]["spray"], d.spray);
+        assert_eq!(e["diffuse"]["foam"], d.foam);
+        assert_eq!(e["diffuse"]["bubble"], d.bubble);
+    }
+    let mut diffuse_seen = 0;
+    for (k, f) in frames.iter().enumerate() {
+        let (n, names) = ply_header(&dir.join(format!("frame_{k:05}.ply")));
+        assert_eq!(n, f.fluid.as_ref().unwrap().positions.len());
+        assert_eq!(names, ["x", "y", "z", "density"]);
+        let d = f.diffuse.as_ref().unwrap();
+        let (n, names) = ply_header(&dir.join(format!("diffuse_{k:05}.ply")));
+        assert_eq!(n, d.positions.len(), "frame {k}");
+        assert_eq!(names, ["x", "y", "z", "vx", "vy", "vz", "lifetime", "kind"]);
+        diffuse_seen += n;
+    }
+    assert!(diffuse_seen > 0, "the run made diffuse particles");
+}
+
 #[test]
 fn files_that_are_not_recordings_are_named_so() {
     let empty = temp("empty.mcap");

@@ -264,6 +264,12 @@ fn bad_scene_files_name_the_key_and_line() {
             Some(17),
         ),
         (
+            "a body named as the domain's box",
+            "name = \"ball\"",
+            &["name = \"domain\""],
+            Some(15),
+        ),
+        (
             "duplicate name",
             "position = [0.7, 0.1, 0.5]",
             &[

@@ -361,8 +361,16 @@ impl Coupling {
         self.rigid_time
     }
 
-    /// Steps until the fluid's next output frame (needs its `frame_interval`).
+    /// Steps until the fluid's next output frame.
+    ///
+    /// # Panics
+    /// If the fluid has no `Config::frame_interval` (no step would end a frame), as
+    /// [`World::advance_frame`] does.
     pub fn advance_frame(&mut self, fluid: &mut World) -> Result<Vec<StepInfo>, CouplingError> {
+        assert!(
+            fluid.config().frame_interval.is_some(),
+            "advance_frame needs Config::frame_interval"
+        );
         let mut infos = Vec::new();
         loop {
             let info = self.step(fluid)?;

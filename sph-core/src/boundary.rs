@@ -3,8 +3,10 @@
 //!
 //! Every solid — the domain's walls, a static obstacle, a moving rigid body — is a set of
 //! boundary particles on its surface. Each particle `b` carries the volume
-//! `V_b = 1 / Σ_k W_bk`, the sum over the particles `k` of its own body (Akinci 2012, eq. 4),
-//! so that `Ψ_b = ρ0·V_b` (eq. 5) corrects for irregular or sparse sampling. The fluid sees
+//! `V_b = 1 / Σ_k W_bk`, the sum over the particles `k` of its own body, as scheme.md §1
+//! reads (Akinci 2012's eq. 4 sums over every boundary neighbour; here two bodies that touch
+//! keep the volumes of their own sampling, so the fluid in the gap between them sees both in
+//! full), so that `Ψ_b = ρ0·V_b` (eq. 5) corrects for irregular or sparse sampling. The fluid sees
 //! `Σ_b Ψ_b W_ib` in its density and `−Σ_b Ψ_b (p_i/ρ_i²) ∇W_ib` in its pressure
 //! acceleration (scheme.md §1); the opposite force on each boundary particle is gathered into
 //! [`Boundary::body_forces`] so that a rigid-body engine can apply it.

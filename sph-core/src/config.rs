@@ -86,8 +86,8 @@ pub struct Config {
     /// Artificial viscosity `α_b` between fluid and boundary particles (Akinci et al. 2012,
     /// eq. 12): 0 gives free-slip walls, larger values wall friction. The default, 0.5, acts
     /// as a no-slip wall: with it the collapse of a water column follows Martin & Moyce's
-    /// measured surge front within 8%, while free-slip walls let it run 10–19% ahead
-    /// (`tests/tests/martin_moyce.rs`).
+    /// measured surge front within 9% (8.8% at worst with WCSPH; the test's bound is 10%),
+    /// while free-slip walls let it run 10–19% ahead (`tests/tests/martin_moyce.rs`).
     pub boundary_viscosity: f32,
     /// Speed of sound `c` (m/s) in the Tait equation of state. `None` picks
     /// `c = 10 · max(√(2|g|H), |v₀|max)` where `H` is the height of the highest fluid particle

@@ -526,8 +526,12 @@ impl Grid {
     }
 
     /// Calls `f(j, x_j)` for every point `j` of `positions` (the set the grid was built over)
-    /// with `|x − x_j| < radius`, where `radius ≤ cell_size`. Visits cells in a fixed order,
-    /// so the call sequence is deterministic.
+    /// with `|x − x_j| < radius`. Visits cells in a fixed order, so the call sequence is
+    /// deterministic.
+    ///
+    /// # Panics
+    /// If `radius` exceeds the cell size: the 27 cells around `x` would not hold every point
+    /// within it.
     pub fn for_each_neighbor(
         &self,
         x: &Vector3<f32>,
@@ -535,7 +539,11 @@ impl Grid {
         positions: &[Vector3<f32>],
         mut f: impl FnMut(usize, &Vector3<f32>),
     ) {
-        debug_assert!(radius <= self.cell_size * (1.0 + 1e-6));
+        assert!(
+            radius <= self.cell_size * (1.0 + 1e-6),
+            "radius {radius} exceeds the cell size {}",
+            self.cell_size
+        );
         let r2 = radius * radius;
         let cells = self.cells_around(cell_coord(x, self.inv_cell_size));
         self.for_each_point_in(&cells, |j| {

@@ -46,7 +46,8 @@ pub struct StepInfo {
     pub dt: f32,
     /// Whether the step ended exactly on an output frame time.
     pub ends_frame: bool,
-    /// Largest particle speed before the step (m/s).
+    /// Largest speed before the step (m/s), of the fluid particles and of the moving
+    /// bodies' boundary particles: the speed the CFL condition bounds the step by.
     pub v_max: f32,
     /// Largest density error `(ρ − ρ0)/ρ0` in the step.
     pub max_density_error: f32,
@@ -573,7 +574,10 @@ impl World {
         result
     }
 
-    /// Steps until the next output frame time (needs `frame_interval`); returns the steps.
+    /// Steps until the next output frame time; returns the steps.
+    ///
+    /// # Panics
+    /// If the configuration has no `frame_interval`.
     pub fn advance_frame(&mut self) -> Result<Vec<StepInfo>, StepError> {
         assert!(
             self.config.frame_interval.is_some(),
