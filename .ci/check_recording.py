@@ -18,6 +18,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 
 
 class JsonDecoderFactory(McapDecoderFactory):
@@ -45,6 +46,7 @@ def main(path, report_path=None):
     seen_diffuse = {}
     stats = {}
     domain_frames = 0
+    up_frames = set()
     bodies = {}
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory(), JsonDecoderFactory()])
@@ -59,7 +61,11 @@ def main(path, report_path=None):
             counts[topic] = counts.get(topic, 0) + 1
             if schema.encoding == "protobuf":
                 # The file's embedded schema and Foxglove's published one must read alike.
-                published = {"foxglove.PointCloud": PointCloud, "foxglove.SceneUpdate": SceneUpdate}
+                published = {
+                    "foxglove.PointCloud": PointCloud,
+                    "foxglove.SceneUpdate": SceneUpdate,
+                    "foxglove.FrameTransforms": FrameTransforms,
+                }
                 cls = published.get(schema.name)
                 if cls is None:
                     fail(f"{topic}: schema {schema.name} is not a Foxglove well-known schema")
@@ -103,6 +109,15 @@ def main(path, report_path=None):
                 offset = next(fl.offset for fl in decoded.fields if fl.name == "kind")
                 kinds = decoded.data[offset :: decoded.point_stride] if decoded.point_stride else b""
                 seen_diffuse[message.log_time] = [kinds.count(bytes([k])) for k in (0, 1, 2)]
+            elif topic == "/tf":
+                # world (y up) in z_up, turned +90 degrees about x: y becomes Foxglove's up.
+                (t,) = decoded.transforms
+                if (t.parent_frame_id, t.child_frame_id) != ("z_up", "world"):
+                    fail(f"/tf: {t.parent_frame_id} -> {t.child_frame_id}")
+                q, h = t.rotation, 0.5 ** 0.5
+                if max(abs(q.x - h), abs(q.y), abs(q.z), abs(q.w - h)) > 1e-12:
+                    fail(f"/tf rotation {q}")
+                up_frames.add(message.log_time)
             else:
                 fail(f"unexpected channel {topic}")
     for t, (n, _) in seen_fluid.items():
@@ -112,6 +127,8 @@ def main(path, report_path=None):
         fail("the bodies change between frames")
     if domain_frames != len(seen_fluid):
         fail(f"the domain box is in {domain_frames} of {len(seen_fluid)} frames")
+    if up_frames != set(seen_fluid):
+        fail(f"/tf is in {len(up_frames)} of {len(seen_fluid)} frames")
     for t, by_kind in seen_diffuse.items():
         d = stats[t]["diffuse"]
         if by_kind != [d["spray"], d["foam"], d["bubble"]]:

@@ -7,15 +7,20 @@
 //! | `/diffuse` | `foxglove.PointCloud` | float32 `x y z vx vy vz lifetime`, uint8 `kind` (0 spray, 1 foam, 2 bubble) |
 //! | `/bodies` | `foxglove.SceneUpdate` | one entity per body (id = name) and the domain box as lines |
 //! | `/stats` | JSON ([`STATS_SCHEMA`]) | [`FrameStats`] |
+//! | `/tf` | `foxglove.FrameTransforms` | `world` in the frame `z_up` ([`up_transform`]) |
 //!
-//! Frame id `world`, `y` up. Each body entity carries its name, shape and pose in its
-//! metadata (`body`, JSON) so that the reader recovers them exactly.
+//! Frame id `world`, `y` up. Foxglove's 3D panel lays its grid in the x-y plane of the frame
+//! it displays and orbits about that frame's `z`, so `/tf` places `world` in a frame `z_up`
+//! turned by 90° about `x`: displayed in `z_up`, the simulation's `y` points up. Each body
+//! entity carries its name, shape and pose in its metadata (`body`, JSON) so that the reader
+//! recovers them exactly; the reader passes over `/tf`.
 
 use crate::frame::{BodyFrame, DiffuseFrame, DiffuseKind, FluidFields, FluidFrame, Shape};
 use foxglove::messages::{
-    Color, CubePrimitive, CylinderPrimitive, KeyValuePair, LinePrimitive, PackedElementField,
-    Point3, PointCloud, Pose, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Timestamp,
-    TriangleListPrimitive, Vector3, line_primitive, packed_element_field::NumericType,
+    Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, KeyValuePair,
+    LinePrimitive, PackedElementField, Point3, PointCloud, Pose, Quaternion, SceneEntity,
+    SceneUpdate, SpherePrimitive, Timestamp, TriangleListPrimitive, Vector3, line_primitive,
+    packed_element_field::NumericType,
 };
 
 /// Topic of the fluid particles.
@@ -32,6 +37,34 @@ pub const SCENE_METADATA: &str = "scene";
 pub const FRAME_ID: &str = "world";
 /// Entity id of the domain box in `/bodies`.
 pub const DOMAIN_ENTITY: &str = "domain";
+/// Topic of the transform that shows `y` up in Foxglove.
+pub const TF: &str = "/tf";
+/// The frame, `z` up, in which [`up_transform`] places `world`.
+pub const UP_FRAME: &str = "z_up";
+
+/// `world` (`y` up) in the frame [`UP_FRAME`] (`z` up): a rotation by +90° about `x`, which
+/// takes `world`'s `y` to `z_up`'s `z` and its `z` to `−y`.
+pub fn up_transform(time_ns: u64) -> FrameTransforms {
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    FrameTransforms {
+        transforms: vec![FrameTransform {
+            timestamp: Some(timestamp(time_ns)),
+            parent_frame_id: UP_FRAME.to_string(),
+            child_frame_id: FRAME_ID.to_string(),
+            translation: Some(Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+            }),
+            rotation: Some(Quaternion {
+                x: h,
+                y: 0.0,
+                z: 0.0,
+                w: h,
+            }),
+        }],
+    }
+}
 
 /// JSON schema of the `/stats` messages.
 pub const STATS_SCHEMA: &str = r#"{

@@ -5,7 +5,7 @@
 //! what follows is reported as one [`ReadError`]. Chunk CRCs are checked. Nothing here panics
 //! on bad input.
 
-use crate::channels::{self, BODIES, DIFFUSE, FLUID, SCENE_METADATA, STATS};
+use crate::channels::{self, BODIES, DIFFUSE, FLUID, SCENE_METADATA, STATS, TF};
 use crate::frame::{Frame, FrameStats};
 use crate::recorder::{RecordError, RecordOptions, Recorder, SceneMeta};
 use foxglove::Decode;
@@ -209,8 +209,10 @@ struct RawMessage {
 /// The messages of a recording in file order, chunks decompressed one at a time with their
 /// sizes and CRCs checked before use.
 ///
-/// The recorder numbers messages 1, 2, 3, …; a gap means a chunk was lost (its opcode damaged,
-/// so that it reads as another record) and is reported, so no frame is silently skipped.
+/// The recorder numbers its messages 1, 2, 3, … across its channels; a gap means a chunk was
+/// lost (its opcode damaged, so that it reads as another record) and is reported, so no frame
+/// is silently skipped. Messages of other channels (another tool's, merged in) are passed over
+/// and keep their own numbers; `/tf`'s are counted and then passed over too.
 struct Messages<'a> {
     buf: &'a [u8],
     records: mcap::read::LinearReader<'a>,
@@ -232,6 +234,9 @@ impl Messages<'_> {
                     .topics
                     .get(&header.channel_id)
                     .ok_or_else(|| format!("message on unknown channel {}", header.channel_id))?;
+                if ![FLUID, DIFFUSE, BODIES, STATS, TF].contains(&topic.as_str()) {
+                    return Ok(true);
+                }
                 if header.sequence != self.last_sequence.wrapping_add(1) {
                     return Err(format!(
                         "message {} follows message {}: records in between are lost",
@@ -239,6 +244,9 @@ impl Messages<'_> {
                     ));
                 }
                 self.last_sequence = header.sequence;
+                if topic == TF {
+                    return Ok(true);
+                }
                 self.queue.push_back(RawMessage {
                     topic: topic.clone(),
                     log_time: header.log_time,
@@ -449,7 +457,7 @@ impl Iterator for Frames<'_> {
                     }
                     Err(e) => Err(e.to_string()),
                 },
-                // Channels of other tools are passed over.
+                // No other topic is queued ([`Messages`]).
                 _ => Ok(()),
             };
             if let Err(detail) = decoded {

@@ -6,10 +6,10 @@
 //! leaves a file whose frames up to the last complete one are readable
 //! ([`crate::reader::Recording`] recovers them, [`crate::reader::repair`] makes the file whole).
 
-use crate::channels::{self, BODIES, DIFFUSE, FLUID, SCENE_METADATA, STATS, STATS_SCHEMA};
+use crate::channels::{self, BODIES, DIFFUSE, FLUID, SCENE_METADATA, STATS, STATS_SCHEMA, TF};
 use crate::frame::{FluidFields, Frame};
 use foxglove::Encode;
-use foxglove::messages::{PointCloud, SceneUpdate};
+use foxglove::messages::{FrameTransforms, PointCloud, SceneUpdate};
 use mcap::records::{MessageHeader, Metadata};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -116,6 +116,7 @@ struct Channels {
     diffuse: u16,
     bodies: u16,
     stats: u16,
+    tf: u16,
 }
 
 /// A recording being written, on the caller's thread. See [`BackgroundRecorder`] to move
@@ -165,6 +166,7 @@ impl Recorder {
         };
         let cloud = schema_of(PointCloud::get_schema())?;
         let scene_schema = schema_of(SceneUpdate::get_schema())?;
+        let tf_schema = schema_of(FrameTransforms::get_schema())?;
         let stats = writer
             .add_schema("sph.FrameStats", "jsonschema", STATS_SCHEMA.as_bytes())
             .map_err(mcap_err)?;
@@ -179,6 +181,7 @@ impl Recorder {
             diffuse: channel(cloud, DIFFUSE, "protobuf")?,
             bodies: channel(scene_schema, BODIES, "protobuf")?,
             stats: channel(stats, STATS, "json")?,
+            tf: channel(tf_schema, TF, "protobuf")?,
         };
         writer
             .write_metadata(&Metadata {
@@ -245,6 +248,11 @@ impl Recorder {
                 .expect("a Vec grows as needed");
             self.write(self.channels.bodies, t)?;
         }
+        self.buf.clear();
+        channels::up_transform(t)
+            .encode(&mut self.buf)
+            .expect("a Vec grows as needed");
+        self.write(self.channels.tf, t)?;
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, &frame.stats).expect("stats serialise");
         self.write(self.channels.stats, t)?;

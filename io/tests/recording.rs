@@ -142,7 +142,82 @@ fn frames_round_trip_exactly() {
     let bytes = std::fs::read(&path).unwrap();
     let s = mcap::read::Summary::read(&bytes).unwrap().expect("summary");
     let stats = s.stats.expect("statistics");
-    assert_eq!(stats.message_count, 5 * 4);
+    assert_eq!(stats.message_count, 5 * 5);
+}
+
+/// `/tf` places `world` so that its `y` is the viewer frame's `z` (Foxglove's up), and
+/// messages of channels the reader does not know, at any time, do not disturb the frames.
+#[test]
+fn the_up_transform_and_foreign_channels() {
+    use foxglove::Decode;
+    use foxglove::messages::FrameTransforms;
+    let frames: Vec<Frame> = (0..3).map(frame).collect();
+    let path = temp("foreign-source.mcap");
+    write(&path, &frames, RecordOptions::default());
+    let bytes = std::fs::read(&path).unwrap();
+    let messages: Vec<mcap::Message> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .collect();
+    let tf: Vec<&mcap::Message> = messages
+        .iter()
+        .filter(|m| m.channel.topic == "/tf")
+        .collect();
+    assert_eq!(tf.len(), frames.len());
+    let t = FrameTransforms::decode(&tf[0].data[..]).unwrap().transforms[0].clone();
+    assert_eq!(
+        (t.parent_frame_id.as_str(), t.child_frame_id.as_str()),
+        ("z_up", "world")
+    );
+    let q = t.rotation.unwrap();
+    // v' = v + 2w(u × v) + 2u × (u × v), with u = (x, y, z): the image of y = (0, 1, 0).
+    let (u, w) = ([q.x, q.y, q.z], q.w);
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let y = [0.0, 1.0, 0.0];
+    let (c1, c2) = (cross(u, y), cross(u, cross(u, y)));
+    let up: Vec<f64> = (0..3)
+        .map(|k| y[k] + 2.0 * w * c1[k] + 2.0 * c2[k])
+        .collect();
+    assert!(
+        (up[0]).abs() < 1e-12 && (up[1]).abs() < 1e-12 && (up[2] - 1.0).abs() < 1e-12,
+        "{up:?}"
+    );
+    // The same recording with another tool's messages between and inside the frames.
+    let foreign = std::sync::Arc::new(mcap::Channel {
+        id: 99,
+        topic: "/other-tool".into(),
+        schema: None,
+        message_encoding: "json".into(),
+        metadata: Default::default(),
+    });
+    let out = temp("foreign.mcap");
+    {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&out).unwrap(),
+        ))
+        .unwrap();
+        for (k, m) in messages.iter().enumerate() {
+            w.write(m).unwrap();
+            let extra = mcap::Message {
+                channel: foreign.clone(),
+                sequence: k as u32,
+                log_time: m.log_time + 1 + k as u64,
+                publish_time: m.log_time,
+                data: std::borrow::Cow::Borrowed(b"{}"),
+            };
+            w.write(&extra).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let back = Recording::open(&out).unwrap().read_all();
+    assert!(back.error.is_none(), "{:?}", back.error);
+    assert!(back.frames == frames, "frames differ");
 }
 
 #[test]
