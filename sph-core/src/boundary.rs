@@ -20,7 +20,9 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::ops::Range;
 
-/// Handle to one body's boundary particles in a [`Boundary`].
+/// Handle to one body's boundary particles in a [`Boundary`], as [`crate::World`] hands it
+/// out when the body is added (its index in the order of adding). The `Boundary` and `World`
+/// methods that take one panic on a handle of a body that was never added.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub struct BodyId(pub usize);
 
