@@ -7,11 +7,14 @@
 //! 31.6 m downstream of the water; scene 2's water is centred in the tank's depth and its two
 //! cylinders (radius 5 m, 20 m tall, 500 kg/m³) stand upright 37 m downstream, 40 m apart;
 //! scene 3's nine bodies (box, sphere, cylinder, capsule, cone, torus, convex polyhedron,
-//! plate, small sphere; 300–2,500 kg/m³, 4–12 m across) hang 10–22 m above the pool on a
+//! plate, small sphere; 300–2,500 kg/m³, 4–14 m across) hang, centres 12–24 m above the water, on a
 //! 3 × 3 grid, tilted, over a pool held by a static basin (four 4 m walls rising 6 m above the
 //! water; the sheet says only "pool"). Scene 1 keeps the diffuse pass's default kind constants (its table
-//! gives none). Default sizes keep the paper's geometry at a coarser particle radius, with the
-//! cap on diffuse particles scaled to the particle count ([`scaled_cap`]).
+//! gives none). Default sizes keep the paper's geometry at a coarser particle radius, to
+//! within a particle spacing per edge (a block holds whole layers), with the cap on diffuse
+//! particles scaled to the particle count ([`scaled_cap`]); scenes 2 and 3 then run at its
+//! floor of one per fluid particle. Scene 1's 38.4 m block holds 38 layers at its paper
+//! spacing of 1 m: 184,832 fluid particles against the printed 1.887·10⁵.
 
 use crate::scene::{Block, Body, Diffuse, Domain, KindSpec, Output, Scene, ShapeKind, Simulation};
 use sph_diffuse::Rule;

@@ -128,10 +128,12 @@ fn load_scene(opts: &RunOptions, target: &str) -> Result<(Scene, String, PathBuf
                 crate::presets::names()
             )
         })?;
-        let r = if opts.paper_resolution {
-            preset.paper_radius
-        } else {
-            preset.default_radius
+        // A preset is built at the radius asked for, so that its cap on diffuse particles
+        // scales with the particle count at `--particle-radius` as at the other sizes.
+        let r = match (opts.particle_radius, opts.paper_resolution) {
+            (Some(r), _) => r,
+            (None, true) => preset.paper_radius,
+            (None, false) => preset.default_radius,
         };
         (
             preset.scene(r),

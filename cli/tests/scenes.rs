@@ -375,6 +375,30 @@ fn a_bad_flag_is_named_not_the_scene_file() {
 }
 
 #[test]
+fn a_preset_at_another_radius_scales_its_diffuse_cap() {
+    // Scene 2's cap, 650,000 at r = 0.25 m, scaled by (0.25/2)³ to 1,270, but never below
+    // one per fluid particle: 33·64·96/4³ = 3,168. Built at its default radius (1 m) and then
+    // given r = 2 m, it kept the default's 25,344.
+    let out = temp("radius-cap.mcap");
+    let o = sph()
+        .args([
+            "run",
+            "moving-cylinders",
+            "--particle-radius",
+            "2",
+            "--duration",
+            "0.05",
+        ])
+        .args(["--quiet", "--checkpoint-every", "0", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let scene = Recording::open(&out).unwrap().scene().unwrap().config;
+    assert!(scene.contains("\ncap = 3168\n"), "{scene}");
+}
+
+#[test]
 fn resume_refuses_the_options_of_a_new_run() {
     for flags in [
         &["--checkpoint-every", "5"][..],
