@@ -532,6 +532,7 @@ impl Grid {
     /// # Panics
     /// If `radius` exceeds the cell size: the 27 cells around `x` would not hold every point
     /// within it.
+    #[inline(always)]
     pub fn for_each_neighbor(
         &self,
         x: &Vector3<f32>,
