@@ -2,7 +2,7 @@
 //! break of the benchmark. Each is a [`Scene`], so `sph scene <preset>` prints it as a file to
 //! start from.
 //!
-//! **[choice]** where the paper is silent: scene 1's static sphere (radius 14 m) and cylinder
+//! **\[choice\]** where the paper is silent: scene 1's static sphere (radius 14 m) and cylinder
 //! (radius 10 m, 40 m tall) stand on the floor at x = 70 m in the middle of the tank's depth,
 //! 31.6 m downstream of the water; scene 2's water is centred in the tank's depth and its two
 //! cylinders (radius 5 m, 20 m tall, 500 kg/m³) stand upright 37 m downstream, 40 m apart;

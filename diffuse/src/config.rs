@@ -46,7 +46,7 @@ pub struct DiffuseConfig {
     /// `φv_min, φv_max`: thresholds of the velocity difference (eq. 15).
     pub velocity_difference: Range,
     /// `φE_min, φE_max`: thresholds of the kinetic energy per unit mass, J/kg (eq. 15,
-    /// scheme.md §2 **[choice]**).
+    /// scheme.md §2 **\[choice\]**).
     pub kinetic_energy: Range,
     /// Thresholds of the wave-crest potential for [`Rule::WaveCrest`] (Ihmsen et al. 2012
     /// use 2 and 8).

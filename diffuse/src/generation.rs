@@ -23,7 +23,7 @@ pub fn clamp_map(m: f32, range: Range) -> f32 {
 }
 
 /// Kinetic energy per unit mass, `E_i = ½|v_i|²` in J/kg (eq. 9, per unit mass as
-/// scheme.md §2 **[choice]** chooses, so the thresholds hold at any resolution).
+/// scheme.md §2 **\[choice\]** chooses, so the thresholds hold at any resolution).
 #[inline]
 pub fn kinetic_energy(v: &Vector3<f32>) -> f32 {
     0.5 * v.norm_squared()
@@ -152,7 +152,7 @@ pub fn emission_rates(
 
 /// The number of particles an emitter releases in a step: `n_d = R_D·k_max·Δt` (eq. 16),
 /// rounded down and up by one more with probability `frac(n_d)` (scheme.md §2
-/// **[choice]**), so its expectation is exact. `u` is uniform in `[0, 1)`.
+/// **\[choice\]**), so its expectation is exact. `u` is uniform in `[0, 1)`.
 #[inline]
 pub fn emission_count(rate: f32, k_max: f32, dt: f32, u: f32) -> u32 {
     let n = rate * k_max * dt;
@@ -180,7 +180,7 @@ pub fn emitter_frame(axis: &Vector3<f32>) -> (Vector3<f32>, Vector3<f32>) {
 /// A new diffuse particle of the emitter at `x_prev = x_f(t)` moving with `v_f` over `dt`,
 /// from three uniform numbers (eqs. 17–22): height `H = K_h·X_h·|v_f|Δt` along `v̂_f`, angle
 /// `θ = 2π·X_θ`, radius `ρ = K_r·X_r·r_V` with `r_V` the particle radius (scheme.md §2
-/// **[choice]**). Position `x_f(t) + ρ cos θ n1 + ρ sin θ n2 + H v̂_f` (eq. 21); velocity
+/// **\[choice\]**). Position `x_f(t) + ρ cos θ n1 + ρ sin θ n2 + H v̂_f` (eq. 21); velocity
 /// `ρ cos θ n1 + ρ sin θ n2 + v_f` (eq. 22, with the erratum `v_f` for the printed `v̂_f`: the
 /// particle leaves with its emitter's velocity).
 #[allow(clippy::too_many_arguments)]

@@ -6,7 +6,7 @@
 //! | `/fluid` | `foxglove.PointCloud` | float32 `x y z` and, as chosen, `vx vy vz density pressure` |
 //! | `/diffuse` | `foxglove.PointCloud` | float32 `x y z vx vy vz lifetime`, uint8 `kind` (0 spray, 1 foam, 2 bubble) |
 //! | `/bodies` | `foxglove.SceneUpdate` | one entity per body (id = name) and the domain box as lines |
-//! | `/stats` | JSON ([`STATS_SCHEMA`]) | [`FrameStats`] |
+//! | `/stats` | JSON ([`STATS_SCHEMA`]) | [`FrameStats`](crate::FrameStats) |
 //! | `/tf` | `foxglove.FrameTransforms` | `world` in the frame `z_up` ([`up_transform`]) |
 //!
 //! Frame id `world`, `y` up. Foxglove's 3D panel lays its grid in the x-y plane of the frame

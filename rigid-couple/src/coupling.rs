@@ -20,7 +20,7 @@
 //! its start pose — an explicit (staggered) coupling, as in Akinci 2012. Momentum leaves the
 //! fluid and enters the body in equal amounts each step.
 //!
-//! **[choice]** Rapier's gravity is set to the fluid's, so that one scene has one gravity.
+//! **\[choice\]** Rapier's gravity is set to the fluid's, so that one scene has one gravity.
 //! Fluid particles that a body overlaps when it is added — inside it, closer than a particle
 //! radius to its surface, or closer than a particle diameter to one of its boundary particles
 //! — are removed: they stand where the solid is.

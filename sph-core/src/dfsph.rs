@@ -54,7 +54,7 @@
 //! Each step builds per-particle lists of fluid neighbours with their `∇W_ij`, so the
 //! solves' two gathers per iteration read one index and one stored gradient per neighbour
 //! rather than searching the grid, and so does the fluid part of the force pass before them
-//! ([`add_fluid_forces`]: 30.4 s for `sph bench --solver dfsph --duration 1` against 34.5 and
+//! (`add_fluid_forces`: 30.4 s for `sph bench --solver dfsph --duration 1` against 34.5 and
 //! 35.2 s through the grid's lane pass, alternating, 2026-12-17). Every pass gathers, like
 //! WCSPH's: results do not depend on the number of threads, and the solvers' sums are added
 //! per fixed chunk, in chunk order.
