@@ -83,6 +83,11 @@ fn overridden(opts: &RunOptions) -> Vec<(&'static str, &'static str)> {
         (opts.fps.is_some(), "simulation.fps", "--fps"),
         (opts.out.is_some(), "output.path", "--out"),
         (opts.fields.is_some(), "output.fields", "--fields"),
+        (
+            opts.diffuse.diffuse_cap.is_some(),
+            "diffuse.cap",
+            "--diffuse-cap",
+        ),
     ]
     .into_iter()
     .filter_map(|(given, key, flag)| given.then_some((key, flag)))

@@ -16,6 +16,84 @@ use std::f32::consts::TAU;
 use std::path::Path;
 use std::time::Duration;
 
+/// The memory a scene's run takes, counted from its particles before anything is built, so
+/// that a radius or cap far too large for the machine is refused with an error instead of a
+/// run the system kills part-way with its recording unfinished. Per particle, from measured
+/// peaks rounded down: a fluid particle 150 bytes with WCSPH and 650 with DFSPH (its
+/// neighbour lists): `sph run dam-break-sphere --particle-radius 0.2 --duration 0.004`,
+/// 2.89·10⁶ fluid particles with the diffuse pass and the recording, peaks at 188 and 750
+/// bytes a fluid particle; a wall particle 20 bytes (position, volume and grid slot); each
+/// diffuse particle the cap allows 42 bytes (its 30 bytes of columns and the sort's copy of
+/// one). Bodies' own boundary particles, small beside these, are left out.
+struct MemoryNeed {
+    fluid: f64,
+    walls: f64,
+    diffuse: f64,
+    bytes: f64,
+}
+
+impl MemoryNeed {
+    fn of(scene: &Resolved) -> Self {
+        let (fluid, walls) = World::planned_particles(&scene.fluid);
+        let per_fluid = match scene.fluid.solver {
+            sph_core::Solver::Wcsph => 150.0,
+            sph_core::Solver::Dfsph(_) => 650.0,
+        };
+        let diffuse = scene.diffuse.as_ref().map_or(0.0, |d| d.cap as f64);
+        Self {
+            fluid,
+            walls,
+            diffuse,
+            bytes: fluid * per_fluid + walls * 20.0 + diffuse * 42.0,
+        }
+    }
+
+    /// Refuses the run if it needs more than `available` bytes, naming the diffuse cap when
+    /// the diffuse particles need the most and the particle radius otherwise.
+    fn check(&self, available: Option<u64>) -> Result<(), SceneError> {
+        let Some(available) = available else {
+            return Ok(());
+        };
+        if self.bytes <= available as f64 {
+            return Ok(());
+        }
+        let gib = |b: f64| {
+            let g = b / (1u64 << 30) as f64;
+            if g < 1e4 {
+                format!("{g:.1} GiB")
+            } else {
+                format!("{g:.2e} GiB")
+            }
+        };
+        let key = if self.diffuse * 42.0 > self.bytes / 2.0 {
+            "diffuse.cap"
+        } else {
+            "simulation.particle_radius"
+        };
+        Err(SceneError::new(
+            key,
+            format!(
+                "the run needs about {} ({:.3e} fluid and {:.3e} wall particles, room for \
+                 {:.3e} diffuse ones), more than the {} this machine has available",
+                gib(self.bytes),
+                self.fluid,
+                self.walls,
+                self.diffuse,
+                gib(available as f64)
+            ),
+        ))
+    }
+}
+
+/// Memory the system can give without swapping (`MemAvailable` of `/proc/meminfo`); `None`
+/// where that is not known.
+fn available_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
 /// Fluid, bodies and diffuse material of one run.
 pub struct Simulation {
     pub fluid: World,
@@ -39,6 +117,7 @@ impl Simulation {
     /// Builds the scene: the fluid, then each body sampled into it (removing the fluid it
     /// overlaps), then the diffuse system.
     pub fn build(scene: &Resolved) -> Result<Self, SceneError> {
+        MemoryNeed::of(scene).check(available_memory())?;
         let mut fluid = World::new(scene.fluid.clone())
             .map_err(|e| SceneError::new(config_key(&e.field), e.reason))?;
         let mut physics = PhysicsWorld::new();

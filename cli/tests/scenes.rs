@@ -374,6 +374,35 @@ fn a_bad_flag_is_named_not_the_scene_file() {
     }
 }
 
+/// A run far too large for the machine (or for a world's `u32` indices) is refused before
+/// anything is built or written, naming the flag that made it so; at r = 0.05 m scene 1
+/// once built 1.9·10⁸ fluid particles and was killed for memory part-way, and at
+/// r = 10⁻⁹ m it panicked on a capacity overflow.
+#[test]
+fn a_run_too_large_is_refused_before_writing() {
+    let out = temp("too-large.mcap");
+    for (flag, value) in [
+        ("--particle-radius", "0.01"),
+        ("--particle-radius", "1e-9"),
+        ("--diffuse-cap", "100000000000"),
+    ] {
+        let o = sph()
+            .args(["run", "dam-break-sphere", "--quiet"])
+            .arg(format!("{flag}={value}"))
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{flag} {value}: {err}");
+        assert!(
+            err.starts_with(&format!("error: `{flag}`:")) && err.contains("more than"),
+            "{flag} {value}: {err}"
+        );
+        assert!(!out.exists(), "{flag} {value}: a file was written");
+    }
+}
+
 #[test]
 fn a_preset_at_another_radius_scales_its_diffuse_cap() {
     // Scene 2's cap, 650,000 at r = 0.25 m, scaled by (0.25/2)³ to 1,270, but never below

@@ -416,9 +416,12 @@ pub fn rest_distance(kernel: &CubicSpline, d: f32) -> f32 {
 /// Samples the surface of the box `min`–`max` on a lattice of spacing at most `spacing`:
 /// each edge of length `L` is cut into `⌈L/spacing⌉` equal intervals and every lattice point
 /// on one of the six faces is kept once. No gap on the surface is wider than `spacing`.
+///
+/// # Panics
+/// If the surface holds more points than memory can address ([`box_surface_count`] tells
+/// beforehand).
 pub fn sample_box_surface(min: [f32; 3], max: [f32; 3], spacing: f32) -> Vec<Vector3<f32>> {
-    let n: [usize; 3] =
-        std::array::from_fn(|a| (((max[a] - min[a]) / spacing).ceil() as usize).max(1));
+    let n = surface_lattice(min, max, spacing).map(|n| n as usize);
     let step: [f32; 3] = std::array::from_fn(|a| (max[a] - min[a]) / n[a] as f32);
     let mut points = Vec::new();
     for k in 0..=n[2] {
@@ -438,9 +441,40 @@ pub fn sample_box_surface(min: [f32; 3], max: [f32; 3], spacing: f32) -> Vec<Vec
     points
 }
 
+/// Intervals along each edge of [`sample_box_surface`]'s lattice, `⌈L/spacing⌉` and at
+/// least one, as floats so that a spacing far too small for the box does not overflow.
+fn surface_lattice(min: [f32; 3], max: [f32; 3], spacing: f32) -> [f64; 3] {
+    std::array::from_fn(|a| (((max[a] - min[a]) / spacing).ceil() as f64).max(1.0))
+}
+
+/// The number of points [`sample_box_surface`] places, without placing them: the lattice's
+/// `(n_x + 1)(n_y + 1)(n_z + 1)` points less its interior's `(n_x − 1)(n_y − 1)(n_z − 1)`.
+pub fn box_surface_count(min: [f32; 3], max: [f32; 3], spacing: f32) -> f64 {
+    let n = surface_lattice(min, max, spacing);
+    n.iter().map(|n| n + 1.0).product::<f64>() - n.iter().map(|n| n - 1.0).product::<f64>()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn box_surface_count_is_the_sampled_count() {
+        for (max, spacing) in [
+            ([1.0, 0.5, 0.3], 0.1),
+            ([2.0, 0.05, 1.3], 0.1),
+            ([0.3, 0.3, 0.3], 0.07),
+        ] {
+            let points = sample_box_surface([0.0; 3], max, spacing);
+            assert_eq!(
+                box_surface_count([0.0; 3], max, spacing),
+                points.len() as f64,
+                "{max:?} at {spacing}"
+            );
+        }
+        // A spacing far too small counts without overflowing.
+        assert!(box_surface_count([0.0; 3], [128.0; 3], 1e-9) > 1e22);
+    }
 
     #[test]
     fn box_surface_has_no_duplicates_and_no_gaps() {

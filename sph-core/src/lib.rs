@@ -24,11 +24,11 @@ pub mod time_step;
 pub mod wcsph;
 mod world;
 
-pub use boundary::{BodyId, Boundary, Layer, rest_distance, sample_box_surface};
+pub use boundary::{BodyId, Boundary, Layer, box_surface_count, rest_distance, sample_box_surface};
 pub use config::{Aabb, Config, Dfsph, Solver};
 pub use error::{ConfigError, StepError};
 pub use grid::{CellBlock, Grid};
 pub use kernel::CubicSpline;
 pub use nalgebra;
 pub use wide;
-pub use world::{PhaseTimes, StepInfo, World, WorldState, sample_block};
+pub use world::{MAX_PARTICLES, PhaseTimes, StepInfo, World, WorldState, sample_block};

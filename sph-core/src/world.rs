@@ -1,6 +1,8 @@
 //! The fluid world: particles, boundary, and the step of Algorithm 1, lines 2–11.
 
-use crate::boundary::{BodyId, Boundary, BoundaryState, rest_distance, sample_box_surface};
+use crate::boundary::{
+    BodyId, Boundary, BoundaryState, box_surface_count, rest_distance, sample_box_surface,
+};
 use crate::dfsph;
 use crate::grid::Grid;
 use crate::time_step::{cfl_time_step, cut_to_frame};
@@ -99,11 +101,37 @@ pub struct World {
     failure: Option<StepError>,
 }
 
+/// The most particles a world holds, fluid or boundary: they are indexed by `u32`, and the
+/// grid keeps `u32::MAX` for an empty slot.
+pub const MAX_PARTICLES: usize = u32::MAX as usize - 1;
+
+/// The box whose surface the walls sample: the domain grown by the walls' offset, which puts
+/// them outside its faces so that fluid filling the domain up to its faces starts at rest
+/// density.
+fn wall_box(config: &Config) -> ([f32; 3], [f32; 3]) {
+    let r = config.particle_radius;
+    let offset = rest_distance(&CubicSpline::new(config.support()), 2.0 * r) - r;
+    (
+        config.domain.min.map(|m| m - offset),
+        config.domain.max.map(|m| m + offset),
+    )
+}
+
+/// Particles along each axis of [`sample_block`]'s lattice, `⌊L/2r⌋`, as floats so that a
+/// block far too large for the radius does not overflow.
+fn block_lattice(min: [f32; 3], max: [f32; 3], particle_radius: f32) -> [f64; 3] {
+    let d = 2.0 * particle_radius;
+    std::array::from_fn(|a| (((max[a] - min[a]) / d + 1e-4).floor() as f64).max(0.0))
+}
+
 /// Fluid particle centres filling `block` on a lattice of spacing `2r`, the first layer `r`
 /// inside each face: `⌊L/2r⌋` particles along an edge of length `L`.
+///
+/// # Panics
+/// If the block holds more particles than memory can address.
 pub fn sample_block(min: [f32; 3], max: [f32; 3], particle_radius: f32) -> Vec<Vector3<f32>> {
     let d = 2.0 * particle_radius;
-    let n: [usize; 3] = std::array::from_fn(|a| ((max[a] - min[a]) / d + 1e-4).floor() as usize);
+    let n = block_lattice(min, max, particle_radius).map(|n| n as usize);
     let mut points = Vec::with_capacity(n[0] * n[1] * n[2]);
     for k in 0..n[2] {
         for j in 0..n[1] {
@@ -190,9 +218,40 @@ impl World {
         Ok(world)
     }
 
+    /// The fluid particles [`World::new`] samples in `config`'s blocks and the particles of
+    /// its walls (none when `walls` is off), counted without sampling them: as floats, so
+    /// that a radius far too small for the scene gives a count rather than an overflow.
+    /// Bodies later take away the fluid they overlap and add their own boundary particles.
+    pub fn planned_particles(config: &Config) -> (f64, f64) {
+        let r = config.particle_radius;
+        let fluid = config
+            .fluid
+            .iter()
+            .map(|b| block_lattice(b.min, b.max, r).iter().product::<f64>())
+            .sum();
+        let walls = if config.walls {
+            let (min, max) = wall_box(config);
+            box_surface_count(min, max, 2.0 * r)
+        } else {
+            0.0
+        };
+        (fluid, walls)
+    }
+
     /// A world whose fluid fills the configuration's `fluid` blocks, at rest.
     pub fn new(config: Config) -> Result<Self, ConfigError> {
         config.validate()?;
+        let (fluid, _) = Self::planned_particles(&config);
+        if fluid > MAX_PARTICLES as f64 {
+            return Err(ConfigError::new(
+                "particle_radius",
+                format!(
+                    "the fluid blocks would hold {fluid:.3e} particles at {}, more than the \
+                     {MAX_PARTICLES} a world can index",
+                    config.particle_radius
+                ),
+            ));
+        }
         let mut positions = Vec::new();
         for (k, block) in config.fluid.iter().enumerate() {
             let pts = sample_block(block.min, block.max, config.particle_radius);
@@ -332,11 +391,19 @@ impl World {
             None => Boundary::new(h),
         };
         if config.walls && resort {
-            let walls = sample_box_surface(
-                (domain_min.add_scalar(-wall_offset)).into(),
-                (domain_max.add_scalar(wall_offset)).into(),
-                d,
-            );
+            let (_, count) = Self::planned_particles(&config);
+            if count > MAX_PARTICLES as f64 {
+                return Err(ConfigError::new(
+                    "particle_radius",
+                    format!(
+                        "the domain's walls would hold {count:.3e} particles at {}, more than \
+                         the {MAX_PARTICLES} a world can index",
+                        config.particle_radius
+                    ),
+                ));
+            }
+            let (min, max) = wall_box(&config);
+            let walls = sample_box_surface(min, max, d);
             boundary.add_body(&walls, false, &kernel);
         }
         let n = positions.len();
@@ -1058,6 +1125,39 @@ fn first_non_finite(v: &[f32]) -> Option<usize> {
 mod tests {
     use super::*;
     use crate::Aabb;
+
+    #[test]
+    fn planned_particles_are_the_sampled_ones() {
+        let mut config = Config::new(0.02, Aabb::new([0.0; 3], [0.5, 0.4, 0.3]));
+        config.fluid = vec![
+            Aabb::new([0.0; 3], [0.2, 0.3, 0.3]),
+            Aabb::new([0.3, 0.0, 0.0], [0.5, 0.1, 0.25]),
+        ];
+        let (fluid, walls) = World::planned_particles(&config);
+        let world = World::new(config).unwrap();
+        assert_eq!(fluid, world.positions().len() as f64);
+        assert_eq!(walls, world.boundary().len() as f64);
+    }
+
+    /// A radius far too small for the blocks is refused before anything is allocated (it
+    /// once overflowed a capacity and panicked), naming the field.
+    #[test]
+    fn too_many_particles_is_an_error_naming_the_radius() {
+        let mut config = Config::new(1e-9, Aabb::new([0.0; 3], [128.0; 3]));
+        config.fluid = vec![Aabb::new([0.0; 3], [38.4, 38.4, 128.0])];
+        let Err(e) = World::new(config.clone()) else {
+            panic!("built")
+        };
+        assert_eq!(e.field, "particle_radius");
+        assert!(e.reason.contains("more than"), "{}", e.reason);
+        // The walls alone, with a block the world can hold.
+        config.fluid = vec![Aabb::new([0.0; 3], [1e-7; 3])];
+        let Err(e) = World::new(config) else {
+            panic!("built")
+        };
+        assert_eq!(e.field, "particle_radius");
+        assert!(e.reason.contains("walls"), "{}", e.reason);
+    }
 
     /// A block of fluid jittered by up to ±0.15h, so that pair distances take every value,
     /// against the walls, with a moving body in it.
