@@ -52,7 +52,9 @@ thread_local! {
 /// density pass does, made the pass a fifth slower here: it has four columns to move and
 /// only a kernel to save). Packing again for each eighth of a cell (half the candidates),
 /// with the particles sorted by half-cell, did not pay either: 6.9–7.7 ms for the pass
-/// against 6.8–6.9 (`sph bench --solver dfsph --diffuse --steps 40`).
+/// against 6.8–6.9 (`sph bench --solver dfsph --diffuse --steps 40`). Nor did summing two
+/// particles of a cell in one sweep, each block loaded once for both: 6.12–8.47 ms of
+/// advection against 6.46–7.30 (`--steps 60`, alternating; README).
 #[inline]
 fn fluid_sums(kernel: &CubicSpline, x: &Vector3<f32>, pk: &Packed<6>) -> (u32, f32, Vector3<f32>) {
     let (px, py, pz) = (Lane::splat(x.x), Lane::splat(x.y), Lane::splat(x.z));

@@ -160,7 +160,9 @@ impl DiffuseParticles {
     /// orders them by code and, being stable, by index among equal codes, so the order is the
     /// same for any thread count. `keys` and `spare` are kept by the caller; the columns are
     /// permuted one at a time, so 10⁶ particles peak below 64 MB. Skipped if the particles'
-    /// cells need more than 32 bits of code (2¹⁰ cells or more on an axis).
+    /// cells need more than 32 bits of code (2¹⁰ cells or more on an axis). The system sorts
+    /// every step: sorting every second or fourth step, even with the advection keeping the
+    /// packs of its last four cells, cost the advection what it saved here (README).
     pub(crate) fn sort_by_cell(&mut self, h: f32, keys: &mut Vec<u64>, spare: &mut Vec<u64>) {
         use rayon::prelude::*;
         use sph_core::grid::{cell_bounds, cell_coord, morton96};
