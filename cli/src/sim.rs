@@ -33,18 +33,23 @@ struct MemoryNeed {
 }
 
 impl MemoryNeed {
+    const WCSPH_FLUID: f64 = 150.0;
+    const DFSPH_FLUID: f64 = 650.0;
+    const WALL: f64 = 20.0;
+    const DIFFUSE: f64 = 42.0;
+
     fn of(scene: &Resolved) -> Self {
         let (fluid, walls) = World::planned_particles(&scene.fluid);
         let per_fluid = match scene.fluid.solver {
-            sph_core::Solver::Wcsph => 150.0,
-            sph_core::Solver::Dfsph(_) => 650.0,
+            sph_core::Solver::Wcsph => Self::WCSPH_FLUID,
+            sph_core::Solver::Dfsph(_) => Self::DFSPH_FLUID,
         };
         let diffuse = scene.diffuse.as_ref().map_or(0.0, |d| d.cap as f64);
         Self {
             fluid,
             walls,
             diffuse,
-            bytes: fluid * per_fluid + walls * 20.0 + diffuse * 42.0,
+            bytes: fluid * per_fluid + walls * Self::WALL + diffuse * Self::DIFFUSE,
         }
     }
 
@@ -65,7 +70,7 @@ impl MemoryNeed {
                 format!("{g:.2e} GiB")
             }
         };
-        let key = if self.diffuse * 42.0 > self.bytes / 2.0 {
+        let key = if self.diffuse * Self::DIFFUSE > self.bytes / 2.0 {
             "diffuse.cap"
         } else {
             "simulation.particle_radius"
