@@ -345,6 +345,28 @@ fn a_run_that_fails_mid_way_leaves_a_complete_recording_of_the_frames_before() {
     );
 }
 
+/// Runs `sph run <scene> <flag>=<value> --out <out>` and checks that it is refused: exit
+/// status 2, an error that begins by naming the flag, and no file written. Returns the error.
+fn refused_flag(scene: &Path, flag: &str, value: &str, out: &Path) -> String {
+    let o = sph()
+        .arg("run")
+        .arg(scene)
+        .arg("--quiet")
+        .arg(format!("{flag}={value}"))
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(2), "{flag} {value}: {err}");
+    assert!(
+        err.starts_with(&format!("error: `{flag}`:")),
+        "{flag} {value}: {err}"
+    );
+    assert!(!out.exists(), "{flag} {value}: a file was written");
+    err
+}
+
 #[test]
 fn a_bad_flag_is_named_not_the_scene_file() {
     let file = temp("flags.toml");
@@ -356,21 +378,7 @@ fn a_bad_flag_is_named_not_the_scene_file() {
         ("--fps", "0"),
         ("--solver", "sph"),
     ] {
-        let o = sph()
-            .arg("run")
-            .arg(&file)
-            .arg(format!("{flag}={value}"))
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{flag}: {err}");
-        assert!(
-            err.starts_with(&format!("error: `{flag}`:")),
-            "{flag}: {err}"
-        );
-        assert!(!out.exists(), "{flag}: a file was written");
+        refused_flag(&file, flag, value, &out);
     }
 }
 
@@ -386,20 +394,8 @@ fn a_run_too_large_is_refused_before_writing() {
         ("--particle-radius", "1e-9"),
         ("--diffuse-cap", "100000000000"),
     ] {
-        let o = sph()
-            .args(["run", "dam-break-sphere", "--quiet"])
-            .arg(format!("{flag}={value}"))
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{flag} {value}: {err}");
-        assert!(
-            err.starts_with(&format!("error: `{flag}`:")) && err.contains("more than"),
-            "{flag} {value}: {err}"
-        );
-        assert!(!out.exists(), "{flag} {value}: a file was written");
+        let err = refused_flag(Path::new("dam-break-sphere"), flag, value, &out);
+        assert!(err.contains("more than"), "{flag} {value}: {err}");
     }
 }
 
