@@ -178,20 +178,35 @@ fn recording_cost(opts: &Options, steps: usize, wall_without: f64) -> Result<Rec
         program_version: env!("CARGO_PKG_VERSION").into(),
     };
     let start = Instant::now();
-    let mut recorder = BackgroundRecorder::spawn(
-        Recorder::create(&path, &scene, RecordOptions::default())?,
-        2,
-    );
+    let options = RecordOptions::default();
+    let fields = options.fields;
+    let mut recorder = BackgroundRecorder::spawn(Recorder::create(&path, &scene, options)?, 2);
     let mut handoff = Duration::ZERO;
     let mut handoff_total = Duration::ZERO;
     let mut since_frame = FrameSteps::default();
-    recorder.send(frame_of(&world, &since_frame, None, domain, 0, handoff))?;
+    recorder.send(frame_of(
+        &world,
+        &since_frame,
+        None,
+        domain,
+        0,
+        handoff,
+        fields,
+    ))?;
     for _ in 0..steps {
         let info = world.step()?;
         since_frame.fluid.push(info);
         if info.ends_frame {
             let t = Instant::now();
-            let f = frame_of(&world, &since_frame, None, domain, world.frames(), handoff);
+            let f = frame_of(
+                &world,
+                &since_frame,
+                None,
+                domain,
+                world.frames(),
+                handoff,
+                fields,
+            );
             recorder.send(f)?;
             handoff = t.elapsed();
             handoff_total += handoff;

@@ -5,7 +5,8 @@ use sph_core::nalgebra::Vector3;
 use sph_core::{StepInfo, World};
 use sph_diffuse::{DiffuseParticles, DiffuseStepStats, DiffuseSystem, Kind};
 use sph_io::{
-    DiffuseCounts, DiffuseFrame, DiffuseKind, FluidFrame, Frame, FrameStats, PhaseMs, seconds_to_ns,
+    DiffuseCounts, DiffuseFrame, DiffuseKind, FluidFields, FluidFrame, Frame, FrameStats, PhaseMs,
+    seconds_to_ns,
 };
 use std::time::Duration;
 
@@ -66,7 +67,9 @@ pub fn add_diffuse_stats(
     stats.frame_ms = stats.phase_ms.total();
 }
 
-/// The frame the world (and the diffuse system) is at.
+/// The frame the world (and the diffuse system) is at, with the fluid's positions and the
+/// columns of `fields`: a frame is a copy handed to the recording thread, and copying the
+/// columns it does not record cost a run 20 bytes a fluid particle at each frame.
 pub fn frame_of(
     world: &World,
     steps: &FrameSteps,
@@ -74,6 +77,7 @@ pub fn frame_of(
     domain: ([f32; 3], [f32; 3]),
     frame: u64,
     handoff: Duration,
+    fields: FluidFields,
 ) -> Frame {
     let fluid = &steps.fluid;
     let total = |f: fn(&StepInfo) -> Duration| fluid.iter().map(|s| ms(f(s))).sum::<f64>();
@@ -117,9 +121,9 @@ pub fn frame_of(
         time_ns: seconds_to_ns(world.time()),
         fluid: Some(FluidFrame {
             positions: arrays(world.positions()),
-            velocities: Some(arrays(world.velocities())),
-            densities: Some(world.densities().to_vec()),
-            pressures: Some(world.pressures().collect()),
+            velocities: fields.velocity.then(|| arrays(world.velocities())),
+            densities: fields.density.then(|| world.densities().to_vec()),
+            pressures: fields.pressure.then(|| world.pressures().collect()),
         }),
         diffuse: diffuse.map(|d| diffuse_frame(d.particles())),
         bodies: Vec::new(),

@@ -301,7 +301,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
     let looped = (|| -> Result<()> {
         let mut handoff = Duration::ZERO;
         if first_frame == 0 {
-            let f = sim.frame(&FrameSteps::default(), 0, handoff);
+            let f = sim.frame(&FrameSteps::default(), 0, handoff, resolved.fields);
             report.push(report_entry(&f));
             write_ply(&settings.ply, &f, 0, resolved.fields)?;
             handoff = recorder.send(f)?;
@@ -320,7 +320,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
                 steps_done += 1;
             }
             let t = Instant::now();
-            let f = sim.frame(&steps, frame, handoff);
+            let f = sim.frame(&steps, frame, handoff, resolved.fields);
             report.push(report_entry(&f));
             write_ply(&settings.ply, &f, frame, resolved.fields)?;
             let d = f.stats.diffuse;

@@ -10,7 +10,7 @@ use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 use sph_core::{World, WorldState};
 use sph_diffuse::{DiffuseState, DiffuseSystem, FluidState};
-use sph_io::{BodyFrame, Frame, Shape};
+use sph_io::{BodyFrame, FluidFields, Frame, Shape};
 use sph_rigid_couple::Coupling;
 use std::f32::consts::TAU;
 use std::path::Path;
@@ -185,8 +185,14 @@ impl Simulation {
         Ok(())
     }
 
-    /// The recorded frame `index`.
-    pub fn frame(&self, steps: &FrameSteps, index: u64, handoff: Duration) -> Frame {
+    /// The recorded frame `index`, with the fluid's `fields`.
+    pub fn frame(
+        &self,
+        steps: &FrameSteps,
+        index: u64,
+        handoff: Duration,
+        fields: FluidFields,
+    ) -> Frame {
         let mut f = frame_of(
             &self.fluid,
             steps,
@@ -194,6 +200,7 @@ impl Simulation {
             self.domain,
             index,
             handoff,
+            fields,
         );
         let physics = self.coupling.physics();
         f.bodies = self
