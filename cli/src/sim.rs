@@ -18,13 +18,14 @@ use std::time::Duration;
 
 /// The memory a scene's run takes, counted from its particles before anything is built, so
 /// that a radius or cap far too large for the machine is refused with an error instead of a
-/// run the system kills part-way with its recording unfinished. Per particle, from measured
-/// peaks rounded down: a fluid particle 150 bytes with WCSPH and 650 with DFSPH (its
-/// neighbour lists): `sph run dam-break-sphere --particle-radius 0.2 --duration 0.004`,
-/// 2.89·10⁶ fluid particles with the diffuse pass and the recording, peaks at 188 and 750
-/// bytes a fluid particle; a wall particle 20 bytes (position, volume and grid slot); each
-/// diffuse particle the cap allows 42 bytes (its 30 bytes of columns and the sort's copy of
-/// one). Bodies' own boundary particles, small beside these, are left out.
+/// run the system kills part-way with its recording unfinished. Per particle, below the
+/// least measured peaks: a fluid particle 130 bytes with WCSPH and 650 with DFSPH (its
+/// neighbour lists); `sph run dam-break-sphere --particle-radius 0.25 --duration 0.0001
+/// --fields position --diffuse-rule none`, 1.48·10⁶ fluid particles, peaks at 134 bytes a
+/// fluid particle, and with the diffuse pass and every field at `--particle-radius 0.2`
+/// at 188 and 750. A wall particle 20 bytes (position, volume and grid slot); each diffuse
+/// particle the cap allows 42 bytes (its 30 bytes of columns and the sort's copy of one).
+/// Bodies' own boundary particles, small beside these, are left out.
 struct MemoryNeed {
     fluid: f64,
     walls: f64,
@@ -33,7 +34,7 @@ struct MemoryNeed {
 }
 
 impl MemoryNeed {
-    const WCSPH_FLUID: f64 = 150.0;
+    const WCSPH_FLUID: f64 = 130.0;
     const DFSPH_FLUID: f64 = 650.0;
     const WALL: f64 = 20.0;
     const DIFFUSE: f64 = 42.0;
