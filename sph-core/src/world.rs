@@ -105,12 +105,16 @@ pub struct World {
 /// grid keeps `u32::MAX` for an empty slot.
 pub const MAX_PARTICLES: usize = u32::MAX as usize - 1;
 
-/// The box whose surface the walls sample: the domain grown by the walls' offset, which puts
-/// them outside its faces so that fluid filling the domain up to its faces starts at rest
-/// density.
-fn wall_box(config: &Config) -> ([f32; 3], [f32; 3]) {
+/// How far outside the domain's faces the walls sit, so that fluid filling the domain up to
+/// its faces starts at rest density; a particle past the wall layer has left the domain.
+fn wall_offset(config: &Config) -> f32 {
     let r = config.particle_radius;
-    let offset = rest_distance(&CubicSpline::new(config.support()), 2.0 * r) - r;
+    rest_distance(&CubicSpline::new(config.support()), 2.0 * r) - r
+}
+
+/// The box whose surface the walls sample: the domain grown by [`wall_offset`].
+fn wall_box(config: &Config) -> ([f32; 3], [f32; 3]) {
+    let offset = wall_offset(config);
     (
         config.domain.min.map(|m| m - offset),
         config.domain.max.map(|m| m + offset),
@@ -382,16 +386,15 @@ impl World {
             alpha_boundary: config.boundary_viscosity,
             gravity,
         };
-        // The walls sit outside the domain's faces so that fluid filling the domain up to its
-        // faces starts at rest density; a particle past the wall layer has left the domain.
-        let wall_offset = rest_distance(&kernel, d) - r;
+        let wall_offset = wall_offset(&config);
         let resort = saved.is_none();
         let mut boundary = match saved {
             Some(state) => Boundary::from_state(state, h),
             None => Boundary::new(h),
         };
         if config.walls && resort {
-            let (_, count) = Self::planned_particles(&config);
+            let (min, max) = wall_box(&config);
+            let count = box_surface_count(min, max, d);
             if count > MAX_PARTICLES as f64 {
                 return Err(ConfigError::new(
                     "particle_radius",
@@ -402,7 +405,6 @@ impl World {
                     ),
                 ));
             }
-            let (min, max) = wall_box(&config);
             let walls = sample_box_surface(min, max, d);
             boundary.add_body(&walls, false, &kernel);
         }
