@@ -6,11 +6,13 @@
 //! (u32), then the payload: zstd-compressed postcard. Written under a temporary name, synced
 //! and renamed, so a checkpoint on disk is always whole.
 
+use crate::frames::FrameSteps;
 use crate::sim::SimulationState;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 const MAGIC: &[u8; 8] = b"SPHCKPT1";
 
@@ -29,12 +31,17 @@ pub struct Settings {
     pub checkpoint: PathBuf,
 }
 
-/// A run's state after its recorded frame `recorded`.
+/// A run's state after its recorded frame `recorded`, and after the steps `partial` of the
+/// next frame when the run was interrupted mid-frame.
 #[derive(Serialize, Deserialize)]
 pub struct Checkpoint {
     pub program_version: String,
     pub settings: Settings,
     pub recorded: u64,
+    pub partial: FrameSteps,
+    /// The time the recording thread took to accept frame `recorded`, which frame
+    /// `recorded + 1` reports.
+    pub handoff: Duration,
     pub sim: SimulationState,
 }
 

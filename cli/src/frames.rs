@@ -1,6 +1,7 @@
 //! Frames of a run for the recorder: the fluid and diffuse state with the statistics of the
 //! steps that led to it.
 
+use serde::{Deserialize, Serialize};
 use sph_core::nalgebra::Vector3;
 use sph_core::{StepInfo, World};
 use sph_diffuse::{DiffuseParticles, DiffuseStepStats, DiffuseSystem, Kind};
@@ -10,8 +11,9 @@ use sph_io::{
 };
 use std::time::Duration;
 
-/// The steps of one frame.
-#[derive(Default)]
+/// The steps of one frame (in a checkpoint, those of the frame under way when a run was
+/// interrupted, so that the resumed run's frame counts all of its steps).
+#[derive(Clone, Default, Serialize, Deserialize)]
 pub struct FrameSteps {
     pub fluid: Vec<StepInfo>,
     pub diffuse: Vec<DiffuseStepStats>,

@@ -172,66 +172,85 @@ fn load_scene(opts: &RunOptions, target: &str) -> Result<(Scene, String, PathBuf
 
 pub fn run(opts: RunOptions) -> Result<Outcome> {
     // Everything the user gave is checked, and the scene built, before any file is touched.
-    let (settings, resolved, mut sim, recorded) = match (&opts.resume, &opts.scene) {
-        (Some(_), Some(_)) => bail!("--resume continues a checkpoint's own scene: give no scene"),
-        (None, None) => bail!("give a scene (a preset or a .toml file) or --resume CHECKPOINT"),
-        (Some(path), None) => {
-            if opts.particle_radius.is_some()
-                || opts.duration.is_some()
-                || opts.fps.is_some()
-                || opts.solver.is_some()
-                || opts.out.is_some()
-                || opts.fields.is_some()
-                || opts.paper_resolution
-                || opts.diffuse.any()
-                || opts.ply.is_some()
-                || opts.checkpoint.is_some()
-                || opts.checkpoint_every.is_some()
-            {
-                bail!(
-                    "--resume continues the run as it was set up: only --quiet, --threads and \
-                     --report apply"
-                );
+    // A resumed run also continues the frame under way: its steps so far and the previous
+    // frame's hand-off time.
+    let (settings, resolved, mut sim, recorded, partial_steps, resumed_handoff) =
+        match (&opts.resume, &opts.scene) {
+            (Some(_), Some(_)) => {
+                bail!("--resume continues a checkpoint's own scene: give no scene")
             }
-            let ckpt = checkpoint::read(path)?;
-            let scene = Scene::parse(&ckpt.settings.scene_toml, "checkpoint")?;
-            let resolved = scene
-                .resolve(&ckpt.settings.default_name, &ckpt.settings.base_dir)
-                .map_err(|e| located("checkpoint", None, e))?;
-            let domain = (resolved.fluid.domain.min, resolved.fluid.domain.max);
-            let sim = Simulation::from_state(ckpt.sim, domain)
-                .with_context(|| format!("cannot restore {}", path.display()))?;
-            (ckpt.settings, resolved, sim, Some(ckpt.recorded))
-        }
-        (None, Some(target)) => {
-            let (scene, default_name, base_dir, text) = load_scene(&opts, target)?;
-            let origin = if text.is_some() {
-                target.as_str()
-            } else {
-                "preset"
-            };
-            let flags = overridden(&opts);
-            let resolved = scene
-                .resolve(&default_name, &base_dir)
-                .map_err(|e| located_or_flag(origin, text.as_deref(), &flags, e))?;
-            let sim = Simulation::build(&resolved)
-                .map_err(|e| located_or_flag(origin, text.as_deref(), &flags, e))?;
-            let checkpoint = opts
-                .checkpoint
-                .clone()
-                .unwrap_or_else(|| resolved.out.with_extension("ckpt"));
-            let settings = Settings {
-                scene_toml: scene.to_toml(),
-                default_name,
-                base_dir,
-                fields: fields_list(resolved.fields),
-                ply: opts.ply.clone(),
-                checkpoint_every: opts.checkpoint_every.unwrap_or(30),
-                checkpoint,
-            };
-            (settings, resolved, sim, None)
-        }
-    };
+            (None, None) => bail!("give a scene (a preset or a .toml file) or --resume CHECKPOINT"),
+            (Some(path), None) => {
+                if opts.particle_radius.is_some()
+                    || opts.duration.is_some()
+                    || opts.fps.is_some()
+                    || opts.solver.is_some()
+                    || opts.out.is_some()
+                    || opts.fields.is_some()
+                    || opts.paper_resolution
+                    || opts.diffuse.any()
+                    || opts.ply.is_some()
+                    || opts.checkpoint.is_some()
+                    || opts.checkpoint_every.is_some()
+                {
+                    bail!(
+                        "--resume continues the run as it was set up: only --quiet, --threads and \
+                     --report apply"
+                    );
+                }
+                let ckpt = checkpoint::read(path)?;
+                let scene = Scene::parse(&ckpt.settings.scene_toml, "checkpoint")?;
+                let resolved = scene
+                    .resolve(&ckpt.settings.default_name, &ckpt.settings.base_dir)
+                    .map_err(|e| located("checkpoint", None, e))?;
+                let domain = (resolved.fluid.domain.min, resolved.fluid.domain.max);
+                let sim = Simulation::from_state(ckpt.sim, domain)
+                    .with_context(|| format!("cannot restore {}", path.display()))?;
+                (
+                    ckpt.settings,
+                    resolved,
+                    sim,
+                    Some(ckpt.recorded),
+                    ckpt.partial,
+                    ckpt.handoff,
+                )
+            }
+            (None, Some(target)) => {
+                let (scene, default_name, base_dir, text) = load_scene(&opts, target)?;
+                let origin = if text.is_some() {
+                    target.as_str()
+                } else {
+                    "preset"
+                };
+                let flags = overridden(&opts);
+                let resolved = scene
+                    .resolve(&default_name, &base_dir)
+                    .map_err(|e| located_or_flag(origin, text.as_deref(), &flags, e))?;
+                let sim = Simulation::build(&resolved)
+                    .map_err(|e| located_or_flag(origin, text.as_deref(), &flags, e))?;
+                let checkpoint = opts
+                    .checkpoint
+                    .clone()
+                    .unwrap_or_else(|| resolved.out.with_extension("ckpt"));
+                let settings = Settings {
+                    scene_toml: scene.to_toml(),
+                    default_name,
+                    base_dir,
+                    fields: fields_list(resolved.fields),
+                    ply: opts.ply.clone(),
+                    checkpoint_every: opts.checkpoint_every.unwrap_or(30),
+                    checkpoint,
+                };
+                (
+                    settings,
+                    resolved,
+                    sim,
+                    None,
+                    FrameSteps::default(),
+                    Duration::ZERO,
+                )
+            }
+        };
     let out = resolved.out.clone();
     let frames = ((resolved.duration * resolved.fluid.frame_interval.map_or(30.0, |i| 1.0 / i))
         / resolved.record_every as f64)
@@ -256,10 +275,12 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
     // A resumed run writes beside the recording and replaces it when done, so the recording
     // on disk stays readable whatever happens to this run.
     let partial = partial_path(&out);
+    // The report lists every frame of the recording, those a resumed run copies included.
+    let mut report = Vec::new();
     let (recorder, first_frame) = match recorded {
         None => (Recorder::create(&out, &meta, record_options)?, 0),
         Some(k) => (
-            resume_recording(&out, &partial, k, &meta, record_options)?,
+            resume_recording(&out, &partial, k, &meta, record_options, &mut report)?,
             k + 1,
         ),
     };
@@ -294,12 +315,12 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
         ProgressBar::hidden()
     };
     let start = Instant::now();
-    let mut report = Vec::new();
     let mut outcome = Outcome::Finished;
     let mut last = first_frame.saturating_sub(1);
     let mut steps_done = 0u64;
+    let mut steps = partial_steps;
+    let mut handoff = resumed_handoff;
     let looped = (|| -> Result<()> {
-        let mut handoff = Duration::ZERO;
         if first_frame == 0 {
             let f = sim.frame(&FrameSteps::default(), 0, handoff, resolved.fields);
             report.push(report_entry(&f));
@@ -307,7 +328,6 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
             handoff = recorder.send(f)?;
         }
         'frames: for frame in first_frame.max(1)..=frames {
-            let mut steps = FrameSteps::default();
             // Counted in the fluid's own frames, so a run resumed mid-frame ends where this
             // one would have.
             while sim.fluid.frames() < frame * resolved.record_every {
@@ -320,7 +340,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
                 steps_done += 1;
             }
             let t = Instant::now();
-            let f = sim.frame(&steps, frame, handoff, resolved.fields);
+            let f = sim.frame(&std::mem::take(&mut steps), frame, handoff, resolved.fields);
             report.push(report_entry(&f));
             write_ply(&settings.ply, &f, frame, resolved.fields)?;
             let d = f.stats.diffuse;
@@ -352,7 +372,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
                 && frame < frames
             {
                 recorder.sync()?;
-                save_checkpoint(&settings, &sim, frame)?;
+                save_checkpoint(&settings, &sim, frame, &FrameSteps::default(), handoff)?;
             }
         }
         Ok(())
@@ -387,7 +407,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
     match outcome {
         Outcome::Interrupted => {
             // The state is mid-frame: the resumed run finishes that frame.
-            save_checkpoint(&settings, &sim, last)?;
+            save_checkpoint(&settings, &sim, last, &steps, handoff)?;
             eprintln!(
                 "interrupted at t = {:.4} s: {} frames recorded, {} is complete; \
                  `sph run --resume {}` continues",
@@ -408,13 +428,21 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
     Ok(outcome)
 }
 
-fn save_checkpoint(settings: &Settings, sim: &Simulation, recorded: u64) -> Result<()> {
+fn save_checkpoint(
+    settings: &Settings,
+    sim: &Simulation,
+    recorded: u64,
+    partial: &FrameSteps,
+    handoff: Duration,
+) -> Result<()> {
     checkpoint::write(
         &settings.checkpoint,
         &Checkpoint {
             program_version: env!("CARGO_PKG_VERSION").to_string(),
             settings: settings.clone(),
             recorded,
+            partial: partial.clone(),
+            handoff,
             sim: sim.state(),
         },
     )
@@ -434,13 +462,15 @@ fn intact_frames(path: &Path) -> u64 {
 }
 
 /// A recorder for a resumed run: frames `0..=k` copied from the recording (or from the
-/// partial file an earlier resumed run left, if that holds more), ready for frame `k + 1`.
+/// partial file an earlier resumed run left, if that holds more), ready for frame `k + 1`;
+/// the copied frames' entries are added to `report`.
 fn resume_recording(
     out: &Path,
     partial: &Path,
     k: u64,
     meta: &SceneMeta,
     options: RecordOptions,
+    report: &mut Vec<serde_json::Value>,
 ) -> Result<Recorder> {
     if partial.exists() {
         if intact_frames(partial) > intact_frames(out) {
@@ -457,6 +487,7 @@ fn resume_recording(
         match frame {
             Ok(f) => {
                 recorder.write_frame(&f)?;
+                report.push(report_entry(&f));
                 copied += 1;
             }
             Err(_) => break,

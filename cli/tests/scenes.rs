@@ -3,7 +3,7 @@
 //! an error naming its key and line, exit code 2 and no file; a run killed at any moment and
 //! resumed from its checkpoint ends bit-identical to an uninterrupted one.
 
-use sph_io::{Frame, Recording};
+use sph_io::{Frame, FrameStats, Recording};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -575,6 +575,14 @@ fn same_data(a: &[Frame], b: &[Frame]) {
             "bodies differ at t = {} ns",
             x.time_ns
         );
+        // The statistics of what was simulated, the frame a run was interrupted in included
+        // (its steps before and after the interruption); the wall times differ.
+        let simulated = |f: &Frame| FrameStats {
+            phase_ms: Default::default(),
+            frame_ms: 0.0,
+            ..f.stats.clone()
+        };
+        assert_eq!(simulated(x), simulated(y), "at t = {} ns", x.time_ns);
     }
 }
 
@@ -681,14 +689,28 @@ fn ctrl_c_writes_a_checkpoint_that_resumes() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
     let partial = frames(&out);
     assert!(partial.len() >= 20 && partial.len() < 91);
+    let report = temp("interrupted.json");
     let o = sph()
         .args(["run", "--resume"])
         .arg(out.with_extension("ckpt"))
         .arg("--quiet")
+        .arg("--report")
+        .arg(&report)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     same_data(&reference, &frames(&out));
+    // The resumed run's report lists the whole recording, the copied frames included.
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let listed: Vec<u64> = report["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["frame"].as_u64().unwrap())
+        .collect();
+    assert_eq!(listed, (0..reference.len() as u64).collect::<Vec<_>>());
+    assert_eq!(report["frames_recorded"], reference.len());
 }
 
 #[test]

@@ -33,7 +33,7 @@ use generation::NewParticle;
 use std::time::{Duration, Instant};
 
 /// Live particles by kind.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct KindCounts {
     /// Spray.
     pub spray: u64,
@@ -44,7 +44,7 @@ pub struct KindCounts {
 }
 
 /// What one diffuse step did.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DiffuseStepStats {
     /// Particles emitted, those placed inside a body included (they count as removed by
     /// [`Removed::hit_boundary`] in the same step, so that the live count changes by

@@ -39,7 +39,7 @@ pub struct DiffuseParticles {
 }
 
 /// How many particles each cause removed in a compaction.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Removed {
     /// Lifetime ran out.
     pub expired: u64,

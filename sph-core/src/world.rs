@@ -13,7 +13,7 @@ use rayon::prelude::*;
 use std::time::{Duration, Instant};
 
 /// Wall-clock time spent in each phase of a step.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PhaseTimes {
     /// Grid rebuild and Z-order re-sort.
     pub neighbours: Duration,
@@ -42,7 +42,7 @@ impl std::ops::AddAssign for PhaseTimes {
 }
 
 /// What one step did.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StepInfo {
     /// The step size taken (s).
     pub dt: f32,
