@@ -1,25 +1,54 @@
 //! `sph info` and `sph repair`: what a recording holds, and making a damaged one whole.
 
 use anyhow::{Context, Result, bail};
-use sph_io::{Recording, repair};
+use sph_io::{Frame, ReadError, Recording, repair};
 use std::path::Path;
+
+/// What `info` counts, one frame at a time: a recording of any length is read in the memory
+/// of its largest frame.
+#[derive(Default)]
+struct Tally {
+    frames: usize,
+    /// Frames with `/fluid`, and the first one's particle count.
+    fluid: (usize, Option<usize>),
+    diffuse: usize,
+    bodies: usize,
+    last: Option<Frame>,
+    error: Option<ReadError>,
+}
+
+impl Tally {
+    fn of(recording: &Recording) -> Self {
+        let mut t = Tally::default();
+        for frame in recording.frames() {
+            let f = match frame {
+                Ok(f) => f,
+                Err(e) => {
+                    t.error = Some(e);
+                    break;
+                }
+            };
+            t.frames += 1;
+            if let Some(fluid) = &f.fluid {
+                t.fluid.0 += 1;
+                t.fluid.1.get_or_insert(fluid.positions.len());
+            }
+            t.diffuse += f.diffuse.is_some() as usize;
+            t.bodies += (!f.bodies.is_empty() || f.domain.is_some()) as usize;
+            t.last = Some(f);
+        }
+        t
+    }
+}
 
 /// Prints what the recording at `path` holds. A damaged file is reported up to its last
 /// intact frame and then fails with the reason.
 pub fn info(path: &Path, json: bool) -> Result<()> {
     let recording = Recording::open(path)?;
-    let all = recording.read_all();
-    let last = all.frames.last();
-    let topic_count = |f: fn(&sph_io::Frame) -> bool| all.frames.iter().filter(|x| f(x)).count();
-    let fluid = (
-        topic_count(|f| f.fluid.is_some()),
-        all.frames
-            .first()
-            .and_then(|f| f.fluid.as_ref())
-            .map(|f| f.positions.len()),
-    );
-    let diffuse = topic_count(|f| f.diffuse.is_some());
-    let bodies = topic_count(|f| !f.bodies.is_empty() || f.domain.is_some());
+    let all = Tally::of(&recording);
+    let (complete, scene) = (recording.is_complete(), recording.scene());
+    let last = all.last.as_ref();
+    let (fluid, diffuse, bodies) = (all.fluid, all.diffuse, all.bodies);
     let duration = last.map_or(0.0, |f| f.time_ns as f64 * 1e-9);
     let body_names: Vec<&str> = last.map_or(Vec::new(), |f| {
         f.bodies.iter().map(|b| b.name.as_str()).collect()
@@ -27,42 +56,39 @@ pub fn info(path: &Path, json: bool) -> Result<()> {
     if json {
         let v = serde_json::json!({
             "path": path,
-            "complete": all.complete,
-            "scene": all.scene.as_ref().map(|s| &s.name),
-            "program_version": all.scene.as_ref().map(|s| &s.program_version),
-            "frames": all.frames.len(),
+            "complete": complete,
+            "scene": scene.as_ref().map(|s| &s.name),
+            "program_version": scene.as_ref().map(|s| &s.program_version),
+            "frames": all.frames,
             "duration_s": duration,
             "fluid_particles": fluid.1,
-            "channels": {"/fluid": fluid.0, "/diffuse": diffuse, "/bodies": bodies, "/stats": all.frames.len()},
+            "channels": {"/fluid": fluid.0, "/diffuse": diffuse, "/bodies": bodies, "/stats": all.frames},
             "bodies": body_names,
             "error": all.error.as_ref().map(|e| e.to_string()),
         });
         println!("{v}");
     } else {
         println!("{}", path.display());
-        match &all.scene {
+        match &scene {
             Some(s) => println!("  scene            {} (sph {})", s.name, s.program_version),
             None => println!("  scene            (no scene record)"),
         }
         println!(
             "  state            {}",
-            if all.complete {
+            if complete {
                 "complete"
             } else {
                 "not closed (no summary): run `sph repair`"
             }
         );
-        println!("  frames           {}", all.frames.len());
+        println!("  frames           {}", all.frames);
         println!("  duration         {duration:.4} s");
         if let Some(n) = fluid.1 {
             println!("  fluid particles  {n}");
         }
         println!(
             "  channels         /fluid {} · /diffuse {} · /bodies {} · /stats {} messages",
-            fluid.0,
-            diffuse,
-            bodies,
-            all.frames.len()
+            fluid.0, diffuse, bodies, all.frames
         );
         if !body_names.is_empty() {
             println!("  bodies           {}", body_names.join(", "));

@@ -258,8 +258,16 @@ pub struct Stats {
 
 pub fn read_stats(path: &Path) -> Result<Stats> {
     let recording = Recording::open(path)?;
-    let all = recording.read_all();
-    match (&all.error, all.frames.len()) {
+    // Only the statistics are kept, one frame decoded at a time.
+    let mut frames = Vec::new();
+    let mut error = None;
+    for frame in recording.frames() {
+        match frame {
+            Ok(f) => frames.push(f.stats),
+            Err(e) => error = Some(e),
+        }
+    }
+    match (&error, frames.len()) {
         (Some(e), 0) => bail!("{}: {e}", path.display()),
         (None, 0) => bail!("{}: no frame", path.display()),
         // A run killed mid-way: its complete frames are plotted.
@@ -286,7 +294,7 @@ pub fn read_stats(path: &Path) -> Result<Stats> {
     Ok(Stats {
         label: stem,
         rule,
-        frames: all.frames.into_iter().map(|f| f.stats).collect(),
+        frames,
     })
 }
 

@@ -178,7 +178,8 @@ impl Recording {
         }
     }
 
-    /// Reads everything that can be read.
+    /// Reads everything that can be read, every frame held in memory at once (stream
+    /// [`Recording::frames`] instead to visit a long recording).
     pub fn read_all(&self) -> Recovered {
         let mut out = Recovered {
             scene: self.scene(),
@@ -501,35 +502,50 @@ pub enum RepairError {
 
 /// Copies every intact frame of the recording at `source`, and its scene, into a new,
 /// complete recording at `dest` (written under a temporary name and renamed when done, so
-/// `dest` never holds a partial file; `dest` may be `source`).
+/// `dest` never holds a partial file; `dest` may be `source`). Frames are copied one at a
+/// time, so a recording of any length is repaired in the memory of its largest frame.
 pub fn repair(source: &Path, dest: &Path) -> Result<Repaired, RepairError> {
     let recording = Recording::open(source)?;
-    let recovered = recording.read_all();
-    if recovered.frames.is_empty() {
-        let why = recovered
-            .error
-            .map(|e| e.to_string())
-            .unwrap_or_else(|| "the recording holds no frame".into());
-        return Err(RepairError::Nothing(why));
-    }
-    let scene = recovered.scene.unwrap_or(SceneMeta {
+    let mut frames = recording.frames();
+    let first = match frames.next() {
+        Some(Ok(f)) => f,
+        Some(Err(e)) => return Err(RepairError::Nothing(e.to_string())),
+        None => return Err(RepairError::Nothing("the recording holds no frame".into())),
+    };
+    let scene = recording.scene().unwrap_or(SceneMeta {
         name: String::new(),
         config: String::new(),
         program_version: String::new(),
     });
     let tmp = dest.with_extension("mcap.repairing");
-    let mut out = Recorder::create(&tmp, &scene, RecordOptions::default())?;
-    for f in &recovered.frames {
-        out.write_frame(f)?;
+    let mut copied = 0;
+    let mut dropped = None;
+    let written = (|| -> Result<(), RecordError> {
+        let mut out = Recorder::create(&tmp, &scene, RecordOptions::default())?;
+        out.write_frame(&first)?;
+        copied += 1;
+        for frame in frames {
+            match frame {
+                Ok(f) => {
+                    out.write_frame(&f)?;
+                    copied += 1;
+                }
+                Err(e) => dropped = Some(e),
+            }
+        }
+        out.finish().map(drop)
+    })();
+    if let Err(e) = written {
+        std::fs::remove_file(&tmp).ok();
+        return Err(e.into());
     }
-    out.finish()?;
     drop(recording);
     std::fs::rename(&tmp, dest).map_err(|source| RepairError::Rename {
         path: dest.to_path_buf(),
         source,
     })?;
     Ok(Repaired {
-        frames: recovered.frames.len() as u64,
-        dropped: recovered.error,
+        frames: copied,
+        dropped,
     })
 }
