@@ -30,6 +30,10 @@ class JsonDecoderFactory(McapDecoderFactory):
         return None
 
 
+# The colours of spray, foam and bubbles in /diffuse (the README's recording section).
+KIND_COLOURS = [(255, 255, 255, 255), (255, 190, 60, 255), (60, 150, 255, 255)]
+
+
 def fail(msg):
     print(f"check_recording: FAIL: {msg}", file=sys.stderr)
     sys.exit(1)
@@ -109,6 +113,18 @@ def main(path, report_path=None):
                 offset = next(fl.offset for fl in decoded.fields if fl.name == "kind")
                 kinds = decoded.data[offset :: decoded.point_stride] if decoded.point_stride else b""
                 seen_diffuse[message.log_time] = [kinds.count(bytes([k])) for k in (0, 1, 2)]
+                # Foxglove draws the points in their own colours when a cloud has uint8
+                # red, green, blue and alpha fields: one colour a kind, as the README lists.
+                channels = []
+                for c in ("red", "green", "blue", "alpha"):
+                    fl = next((fl for fl in decoded.fields if fl.name == c), None)
+                    if fl is None or fl.type != 1:
+                        fail(f"/diffuse has no uint8 {c} field")
+                    channels.append(decoded.data[fl.offset :: decoded.point_stride])
+                for i, k in enumerate(kinds):
+                    colour = tuple(ch[i] for ch in channels)
+                    if colour != KIND_COLOURS[k]:
+                        fail(f"/diffuse point {i} of kind {k} has colour {colour}")
             elif topic == "/tf":
                 # world (y up) in z_up, turned +90 degrees about x: y becomes Foxglove's up.
                 (t,) = decoded.transforms

@@ -4,7 +4,7 @@
 //! | topic | schema | content |
 //! |---|---|---|
 //! | `/fluid` | `foxglove.PointCloud` | float32 `x y z` and, as chosen, `vx vy vz density pressure` |
-//! | `/diffuse` | `foxglove.PointCloud` | float32 `x y z vx vy vz lifetime`, uint8 `kind` (0 spray, 1 foam, 2 bubble) |
+//! | `/diffuse` | `foxglove.PointCloud` | float32 `x y z vx vy vz lifetime`, uint8 `kind` (0 spray, 1 foam, 2 bubble) and `red green blue alpha` ([`KIND_COLOURS`]) |
 //! | `/bodies` | `foxglove.SceneUpdate` | one entity per body (id = name) and the domain box as lines |
 //! | `/stats` | JSON ([`STATS_SCHEMA`]) | [`FrameStats`](crate::FrameStats) |
 //! | `/tf` | `foxglove.FrameTransforms` | `world` in the frame `z_up` ([`up_transform`]) |
@@ -37,6 +37,17 @@ pub const SCENE_METADATA: &str = "scene";
 pub const FRAME_ID: &str = "world";
 /// Entity id of the domain box in `/bodies`.
 pub const DOMAIN_ENTITY: &str = "domain";
+/// The colour of each diffuse kind (spray, foam, bubble) in `/diffuse`'s `red green blue
+/// alpha` fields. Foxglove's 3D panel draws a point cloud with these four fields in their
+/// colours without any setting; coloured by `kind` instead, it maps each message's own range
+/// of values, so the colours of the kinds change from frame to frame as kinds appear and go.
+/// **\[choice\]** spray white, foam amber, bubbles blue, all opaque.
+pub const KIND_COLOURS: [[u8; 4]; 3] = [
+    [255, 255, 255, 255],
+    [255, 190, 60, 255],
+    [60, 150, 255, 255],
+];
+
 /// Topic of the transform that shows `y` up in Foxglove.
 pub const TF: &str = "/tf";
 /// The frame, `z` up, in which [`up_transform`] places `world`.
@@ -140,7 +151,7 @@ fn pack(
     time_ns: u64,
     columns: &[(&[&str], &[f32])],
     n: usize,
-    bytes: Option<(&str, &[u8])>,
+    bytes: Option<(&[&str], &[u8])>,
 ) -> PointCloud {
     let mut fields = Vec::new();
     let mut offset = 0;
@@ -150,9 +161,11 @@ fn pack(
             offset += 4;
         }
     }
-    if let Some((name, _)) = bytes {
-        fields.push(field(name, offset, NumericType::Uint8));
-        offset += 1;
+    if let Some((names, _)) = bytes {
+        for name in names {
+            fields.push(field(name, offset, NumericType::Uint8));
+            offset += 1;
+        }
     }
     let stride = offset as usize;
     let mut data = Vec::with_capacity(stride * n);
@@ -163,8 +176,9 @@ fn pack(
                 data.extend_from_slice(&v.to_le_bytes());
             }
         }
-        if let Some((_, b)) = bytes {
-            data.push(b[i]);
+        if let Some((names, b)) = bytes {
+            let w = names.len();
+            data.extend_from_slice(&b[i * w..(i + 1) * w]);
         }
     }
     PointCloud {
@@ -196,9 +210,16 @@ pub fn fluid_cloud(time_ns: u64, f: &FluidFrame, fields: FluidFields) -> PointCl
     pack(time_ns, &columns, f.positions.len(), None)
 }
 
-/// `/diffuse`: every column, with the kind as a uint8 field.
+/// `/diffuse`: every column, with the kind and its colour ([`KIND_COLOURS`]) as uint8 fields.
 pub fn diffuse_cloud(time_ns: u64, d: &DiffuseFrame) -> PointCloud {
-    let kinds: Vec<u8> = d.kinds.iter().map(|&k| k as u8).collect();
+    let kinds: Vec<u8> = d
+        .kinds
+        .iter()
+        .flat_map(|&k| {
+            let [r, g, b, a] = KIND_COLOURS[k as usize];
+            [k as u8, r, g, b, a]
+        })
+        .collect();
     pack(
         time_ns,
         &[
@@ -207,7 +228,7 @@ pub fn diffuse_cloud(time_ns: u64, d: &DiffuseFrame) -> PointCloud {
             (&["lifetime"], &d.lifetimes),
         ],
         d.positions.len(),
-        Some(("kind", &kinds)),
+        Some((&["kind", "red", "green", "blue", "alpha"], &kinds)),
     )
 }
 
