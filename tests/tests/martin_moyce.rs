@@ -10,6 +10,17 @@
 //! Run with the default configuration, whose wall friction (`boundary_viscosity = 0.5`)
 //! stands in for the experiment's no-slip floor; with free-slip walls the simulated front
 //! runs 10–19% ahead of the measurements.
+//!
+//! What this test is and is not. The friction is one value for every wall, so the slab's two
+//! side walls, `a/2` apart, drag on the flow as the floor does, where the experiment's side
+//! walls hardly did (a viscous boundary layer of `√(νt)` ≈ 0.5 mm in its 0.2 s). The default
+//! friction and DFSPH's constants (`sph_core::dfsph`) were chosen with this test, so it is a
+//! calibration case that guards them, not an independent validation. A probe of this set-up
+//! at other depths and friction (WCSPH; 2026-12-17) put the worst error at 8.8% with 10
+//! layers and `α_b` = 0.5 (this test), 18.9% with 10 layers and `α_b` = 0, 10.6% with 30
+//! layers and `α_b` = 0.5 (DFSPH 10.9%) and 19.1% with 30 layers and `α_b` = 0: the thinner
+//! the slab, the more of the agreement comes from the side walls. The 10% bound is the
+//! agreement this calibration reaches, not a figure from the measurements' own uncertainty.
 
 use sph_core::{Aabb, Config, Solver, World};
 
@@ -46,7 +57,8 @@ fn surge_front(solver: Solver) {
     let a = 0.1_f32;
     let g = 9.81_f32;
     let r = a / 40.0;
-    // A slab 10 particles deep between free-slip walls stands in for the 2-D experiment.
+    // A slab 10 particles deep stands in for the 2-D experiment; its side walls have the
+    // floor's friction (see the module's note).
     let depth = 20.0 * r;
     let mut config = Config::new(r, Aabb::new([0.0; 3], [5.0 * a, 2.2 * a, depth]));
     config.fluid.push(Aabb::new([0.0; 3], [a, 2.0 * a, depth]));
