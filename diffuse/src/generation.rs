@@ -525,4 +525,62 @@ mod tests {
         }
         assert!(place(&x0, &Vector3::zeros(), dt, r, range, 0.5, 0.5, 0.5).is_none());
     }
+
+    #[test]
+    fn emitted_particles_fill_the_cylinder_as_eqs_17_to_19_draw_them() {
+        // H = K_h·X_h·|v|Δt and ρ = K_r·X_r·r with X uniform: both uniform over their whole
+        // range (mean half of it, maximum at its end), θ uniform around the axis.
+        let x0 = Vector3::new(-1.0, 0.5, 2.0);
+        let v = Vector3::new(-0.4, 3.0, 1.2);
+        let (dt, r, range) = (0.004_f32, 0.02_f32, [20.0_f32, 8.5_f32]);
+        let axis = v.normalize();
+        let (n1, n2) = emitter_frame(&axis);
+        let (height, radius) = (range[0] * v.norm() * dt, range[1] * r);
+        let n = 20_000;
+        let (mut h_sum, mut r_sum, mut h_max, mut r_max) = (0.0_f64, 0.0_f64, 0.0_f32, 0.0_f32);
+        let (mut cos_sum, mut sin_sum) = (0.0_f64, 0.0_f64);
+        for i in 0..n {
+            let s = Stream::new(5, i, 2);
+            let (x, _) = place(
+                &x0,
+                &v,
+                dt,
+                r,
+                range,
+                s.uniform(0),
+                s.uniform(1),
+                s.uniform(2),
+            )
+            .unwrap();
+            let d = x - x0;
+            let along = d.dot(&axis) / height;
+            let radial = d - axis * d.dot(&axis);
+            let across = radial.norm() / radius;
+            h_sum += along as f64;
+            r_sum += across as f64;
+            h_max = h_max.max(along);
+            r_max = r_max.max(across);
+            if across > 1e-3 {
+                cos_sum += (radial.dot(&n1) / radial.norm()) as f64;
+                sin_sum += (radial.dot(&n2) / radial.norm()) as f64;
+            }
+        }
+        let n = n as f64;
+        // Uniform on [0, 1]: standard error √(1/12n); cos θ and sin θ: √(1/2n).
+        let (se_u, se_angle) = ((1.0 / (12.0 * n)).sqrt(), (0.5 / n).sqrt());
+        assert!(
+            (h_sum / n - 0.5).abs() < 5.0 * se_u,
+            "mean height {}",
+            h_sum / n
+        );
+        assert!(
+            (r_sum / n - 0.5).abs() < 5.0 * se_u,
+            "mean radius {}",
+            r_sum / n
+        );
+        // P(max of n uniforms < 1 − 10⁻³) = (1 − 10⁻³)ⁿ ≈ 2·10⁻⁹.
+        assert!(h_max > 0.999 && h_max <= 1.0 + 1e-5, "highest {h_max}");
+        assert!(r_max > 0.999 && r_max <= 1.0 + 1e-5, "widest {r_max}");
+        assert!((cos_sum / n).abs() < 5.0 * se_angle && (sin_sum / n).abs() < 5.0 * se_angle);
+    }
 }

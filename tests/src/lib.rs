@@ -23,7 +23,22 @@ pub struct StillPool {
 impl StillPool {
     /// Water filling `block` at radius `r` (support `4r`) in `domain`.
     pub fn new(r: f32, block: Aabb, domain: Aabb) -> Self {
-        let positions = sample_block(block.min, block.max, r);
+        Self::of_points(r, sample_block(block.min, block.max, r), block, domain)
+    }
+
+    /// A ball of water of radius `radius` about `centre`: the sites of `block`'s lattice
+    /// within it (a drop, for the wave-crest rule's curvature).
+    pub fn ball(r: f32, centre: Vector3<f32>, radius: f32, domain: Aabb) -> Self {
+        let block = Aabb::new(
+            (centre.add_scalar(-radius)).into(),
+            (centre.add_scalar(radius)).into(),
+        );
+        let mut positions = sample_block(block.min, block.max, r);
+        positions.retain(|x| (x - centre).norm() <= radius);
+        Self::of_points(r, positions, block, domain)
+    }
+
+    fn of_points(r: f32, positions: Vec<Vector3<f32>>, block: Aabb, domain: Aabb) -> Self {
         let velocities = vec![Vector3::zeros(); positions.len()];
         let mut grid = Grid::new(4.0 * r);
         grid.build(&positions);
@@ -35,6 +50,13 @@ impl StillPool {
             velocities,
             grid,
         }
+    }
+
+    /// The same pool frozen in the flow `v(x)`: each particle moves with the field at its
+    /// place (the positions stay where they are).
+    pub fn with_velocity(mut self, v: impl Fn(&Vector3<f32>) -> Vector3<f32>) -> Self {
+        self.velocities = self.positions.iter().map(v).collect();
+        self
     }
 
     /// The height of the free surface.

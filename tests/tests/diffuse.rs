@@ -4,6 +4,7 @@
 
 use sph_core::nalgebra::Vector3;
 use sph_core::{Aabb, Config, World, sample_box_surface};
+use sph_diffuse::wave_crest::{potential, surface_normals};
 use sph_diffuse::{DiffuseConfig, DiffuseSystem, FluidState, Kind, Range};
 use sph_tests::StillPool;
 
@@ -119,6 +120,154 @@ fn foam_on_a_still_pool_stays_on_the_surface_and_expires() {
     assert_eq!(expired, 1);
     // Foam ages at k_t = 1: it dies in the step where t passes its lifetime.
     assert_eq!(steps, (lifetime / dt).ceil() as usize + 1);
+}
+
+/// The fluid particle nearest to `x`.
+fn nearest(fluid: &FluidState, x: Vector3<f32>) -> Vector3<f32> {
+    *fluid
+        .positions
+        .iter()
+        .min_by(|a, b| (*a - x).norm().total_cmp(&(*b - x).norm()))
+        .unwrap()
+}
+
+#[test]
+fn foam_and_bubbles_take_the_fluid_velocity_of_eq_23() {
+    // Without gravity eq. 24 leaves v_d = k_cp·ṽ_f after one step from rest. ṽ_f (eq. 23),
+    // a normalised kernel average, is exact for a uniform flow anywhere and for a linear flow
+    // at a point about which the neighbours are symmetric (a lattice site inside the pool).
+    let config = DiffuseConfig::default();
+    let (k_foam, k_bubble) = (config.foam.k_cp, config.bubble.k_cp);
+    let dt = 1e-3_f32;
+    let uniform = Vector3::new(0.3, -0.1, 0.2);
+    let linear = |x: &Vector3<f32>| Vector3::new(0.3 + 5.0 * (x.y - 0.04), 0.0, 0.2 - 3.0 * x.x);
+    type Field<'a> = &'a dyn Fn(&Vector3<f32>) -> Vector3<f32>;
+    let cases: [(&str, Field); 2] = [("uniform", &|_| uniform), ("linear", &linear)];
+    for (name, field) in cases {
+        let pool = pool().with_velocity(field);
+        let fluid = pool.state(0.0);
+        let site = nearest(&fluid, Vector3::new(0.05, 0.04, 0.05));
+        let mut starts = vec![(site, Kind::Bubble, k_bubble)];
+        if name == "uniform" {
+            // Off the lattice inside, and on the surface as foam.
+            starts.push((Vector3::new(0.0413, 0.0327, 0.0581), Kind::Bubble, k_bubble));
+            starts.push((Vector3::new(0.05, pool.surface(), 0.05), Kind::Foam, k_foam));
+        }
+        let mut sys = DiffuseSystem::new(config.clone()).unwrap();
+        for (x, _, _) in &starts {
+            sys.insert(*x, Vector3::zeros(), 1.0);
+        }
+        let stats = sys.step(&fluid, dt);
+        assert_eq!(stats.emitted, 0, "{name}: a smooth slow flow emits nothing");
+        let p = sys.particles();
+        assert_eq!(p.len(), starts.len());
+        for (x0, kind, k_cp) in starts {
+            // The system sorts its particles by cell: find this one by where it started.
+            let k = (0..p.len())
+                .min_by(|&a, &b| {
+                    let d = |i: usize| (p.positions()[i] - x0).norm();
+                    d(a).total_cmp(&d(b))
+                })
+                .unwrap();
+            let expected = field(&x0) * k_cp;
+            assert_eq!(p.kinds()[k], kind, "{name} at {x0:?}");
+            assert!(
+                (p.velocities()[k] - expected).norm() < 1e-5,
+                "{name} at {x0:?}: v = {:?}, k_cp·v_f = {expected:?}",
+                p.velocities()[k]
+            );
+            assert!((p.positions()[k] - (x0 + expected * dt)).norm() < 1e-7);
+        }
+    }
+}
+
+#[test]
+fn without_coupling_everything_is_spray_on_the_ballistic_parabola() {
+    // The paper's Figure 11, left: a particle 5 cm deep in still water, a bubble with the
+    // coupling constants (it rises), falls through the water as spray without them.
+    let pool = pool();
+    let fluid = pool.state(G);
+    let x0 = Vector3::new(0.05, 0.03, 0.05);
+    let mut coupled = DiffuseSystem::new(DiffuseConfig::default()).unwrap();
+    let mut uncoupled = DiffuseSystem::new(DiffuseConfig {
+        coupling: false,
+        ..Default::default()
+    })
+    .unwrap();
+    coupled.insert(x0, Vector3::zeros(), 3.0);
+    uncoupled.insert(x0, Vector3::zeros(), 3.0);
+    let dt = 1e-3_f32;
+    for n in 1..=50 {
+        coupled.step(&fluid, dt);
+        uncoupled.step(&fluid, dt);
+        let t = n as f32 * dt;
+        assert_eq!(uncoupled.particles().kinds()[0], Kind::Spray);
+        assert_eq!(coupled.particles().kinds()[0], Kind::Bubble);
+        // Symplectic Euler: ½·g·t·(t + Δt) below the start.
+        let expected = x0.y - 0.5 * G * t * (t + dt);
+        let y = uncoupled.particles().positions()[0].y;
+        assert!((y - expected).abs() < 2e-5, "t = {t}: y = {y}, {expected}");
+        assert!(
+            coupled.particles().positions()[0].y > x0.y,
+            "the bubble rises"
+        );
+    }
+}
+
+#[test]
+fn the_wave_crest_potential_measures_curvature_along_the_motion() {
+    // Ihmsen et al. 2012, eqs. 2–4, on frozen drops: the normals point out of the drop, the
+    // curvature κ̃ goes as 1/R (κ̃·R the same for every drop to the lattice's roughness),
+    // a flat surface has none, and only a surface moving along its normal counts (δ).
+    let r = 0.005_f32;
+    let domain = Aabb::new([-1.0; 3], [1.0; 3]);
+    let centre = Vector3::new(0.0013, 0.0007, 0.0011);
+    let mut curvature_times_radius = Vec::new();
+    for radius in [6.0 * r, 9.0 * r, 12.0 * r, 18.0 * r] {
+        let drop = |speed: f32| {
+            StillPool::ball(r, centre, radius, domain).with_velocity(|x| (x - centre) * speed)
+        };
+        let (outward, inward) = (drop(10.0), drop(-10.0));
+        let (out, inw) = (outward.state(0.0), inward.state(0.0));
+        let normals = surface_normals(&out);
+        let mut kappa = 0.0;
+        let mut surface = 0;
+        for (i, n) in normals.iter().enumerate() {
+            let Some(n) = n else { continue };
+            surface += 1;
+            let radial = (out.positions[i] - centre).normalize();
+            assert!(
+                n.dot(&radial) > 0.85,
+                "R = {radius}: normal {n:?} at {radial:?}"
+            );
+            kappa += potential(&out, &normals, i);
+            assert_eq!(potential(&inw, &normals, i), 0.0, "moving inwards, δ = 0");
+        }
+        assert!(surface > 0);
+        curvature_times_radius.push(kappa / surface as f32 * radius);
+    }
+    let mean = curvature_times_radius.iter().sum::<f32>() / 4.0;
+    for k in &curvature_times_radius {
+        assert!(
+            (k / mean - 1.0).abs() < 0.25,
+            "κ̃·R {curvature_times_radius:?}"
+        );
+    }
+    // The flat top of a block rising along its normal: no curvature away from the edges.
+    let pool = pool().with_velocity(|_| Vector3::new(0.0, 1.0, 0.0));
+    let fluid = pool.state(0.0);
+    let normals = surface_normals(&fluid);
+    let top = Vector3::new(0.05, pool.surface() - pool.radius, 0.05);
+    let i = (0..fluid.len())
+        .min_by(|&a, &b| {
+            let d = |k: usize| (fluid.positions[k] - top).norm();
+            d(a).total_cmp(&d(b))
+        })
+        .unwrap();
+    let n = normals[i].expect("the top layer is surface");
+    assert!((n - Vector3::y()).norm() < 1e-4, "normal {n:?}");
+    let flat = potential(&fluid, &normals, i);
+    assert!(flat < 1e-3 * mean / (18.0 * r), "flat κ̃ {flat}");
 }
 
 fn dam_break(r: f32) -> World {
