@@ -305,6 +305,17 @@ impl World {
         }
         let domain_min = Vector3::from(config.domain.min);
         let domain_max = Vector3::from(config.domain.max);
+        // New particles must lie inside the domain; a saved world's may also lie in the
+        // wall layer, where a step leaves them ([`World::step`]'s own check).
+        let margin = if saved.is_some() {
+            wall_offset(&config).max(config.particle_radius)
+        } else {
+            0.0
+        };
+        let (lo, hi) = (
+            domain_min.add_scalar(-margin),
+            domain_max.add_scalar(margin),
+        );
         for (i, (x, v)) in positions.iter().zip(&velocities).enumerate() {
             if !x.iter().all(|c| c.is_finite()) {
                 return Err(ConfigError::new(format!("positions[{i}]"), "is not finite"));
@@ -315,7 +326,7 @@ impl World {
                     "is not finite",
                 ));
             }
-            if (0..3).any(|a| x[a] < domain_min[a] || x[a] > domain_max[a]) {
+            if (0..3).any(|a| x[a] < lo[a] || x[a] > hi[a]) {
                 return Err(ConfigError::new(
                     format!("positions[{i}]"),
                     format!("({}, {}, {}) is outside the domain", x.x, x.y, x.z),
@@ -1127,6 +1138,44 @@ fn first_non_finite(v: &[f32]) -> Option<usize> {
 mod tests {
     use super::*;
     use crate::Aabb;
+
+    /// A step leaves particles in the wall layer, just outside the domain's faces; a world
+    /// saved then restores and continues exactly (restoring once refused such a state, so an
+    /// interrupted run could not be resumed).
+    #[test]
+    fn a_state_with_particles_in_the_wall_layer_restores_and_continues_exactly() {
+        // The reference dam break at eight times its particle radius.
+        let mut config = Config::new(0.1, Aabb::new([0.0; 3], [4.0, 3.0, 1.5]));
+        config.fluid = vec![Aabb::new([0.0; 3], [1.0, 1.0, 1.0])];
+        let mut world = World::new(config).unwrap();
+        let (lo, hi) = (world.domain_min, world.domain_max);
+        let outside = |w: &World| {
+            w.positions()
+                .iter()
+                .any(|x| (0..3).any(|a| x[a] < lo[a] || x[a] > hi[a]))
+        };
+        let mut steps = 0;
+        while !outside(&world) {
+            world.step().unwrap();
+            steps += 1;
+            assert!(steps < 2000, "no particle reached the wall layer");
+        }
+        let mut restored = World::from_state(world.state()).expect("restores");
+        for _ in 0..5 {
+            world.step().unwrap();
+            restored.step().unwrap();
+        }
+        assert_eq!(world.positions(), restored.positions());
+        assert_eq!(world.velocities(), restored.velocities());
+        // Past the wall layer is still refused.
+        let mut state = world.state();
+        state.positions[0].y = lo.y - 2.0 * world.escape_margin;
+        let Err(e) = World::from_state(state) else {
+            panic!("restored a particle past the walls")
+        };
+        assert_eq!(e.field, "positions[0]");
+        println!("a particle entered the wall layer after {steps} steps");
+    }
 
     #[test]
     fn planned_particles_are_the_sampled_ones() {
