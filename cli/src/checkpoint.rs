@@ -45,19 +45,29 @@ pub struct Checkpoint {
     pub sim: SimulationState,
 }
 
+/// Checks that a checkpoint may be written at `path`: its folder exists and nothing but an
+/// earlier checkpoint (or nothing) is there.
+pub fn check_writable(path: &Path) -> Result<()> {
+    sph_io::files::check_replaceable(path, MAGIC, "an sph checkpoint").map_err(anyhow::Error::msg)
+}
+
 pub fn write(path: &Path, checkpoint: &Checkpoint) -> Result<()> {
     let payload = postcard::to_stdvec(checkpoint).context("cannot encode the checkpoint")?;
     let compressed = zstd::encode_all(&payload[..], 3).context("cannot compress the checkpoint")?;
-    let tmp = path.with_extension("ckpt.writing");
-    let mut file =
-        std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
-    file.write_all(MAGIC)?;
-    file.write_all(&(compressed.len() as u64).to_le_bytes())?;
-    file.write_all(&crc32fast::hash(&compressed).to_le_bytes())?;
-    file.write_all(&compressed)?;
-    file.sync_all()
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+    let tmp = sph_io::files::scratch_path(path);
+    let written = (|| -> std::io::Result<()> {
+        let mut file = std::fs::File::create(&tmp)?;
+        file.write_all(MAGIC)?;
+        file.write_all(&(compressed.len() as u64).to_le_bytes())?;
+        file.write_all(&crc32fast::hash(&compressed).to_le_bytes())?;
+        file.write_all(&compressed)?;
+        file.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    written.map_err(|e| {
+        std::fs::remove_file(&tmp).ok();
+        anyhow::Error::new(e).context(format!("cannot write the checkpoint {}", path.display()))
+    })
 }
 
 pub fn read(path: &Path) -> Result<Checkpoint> {

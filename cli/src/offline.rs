@@ -90,6 +90,9 @@ pub fn rerun_config(input: &Path, flags: &DiffuseArgs) -> Result<Option<DiffuseC
 
 pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
     let recording = Recording::open(input)?;
+    if !sph_io::files::same_file(input, output) {
+        sph_io::files::check_recording_replaceable(output).map_err(anyhow::Error::msg)?;
+    }
     let mut scene = recorded_scene(input, &recording)?;
     let fluid_config = scene
         .resolve("recording", Path::new("."))
@@ -116,7 +119,7 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
     // Each body's boundary particles in its own frame, sampled once.
     let mut body_points: HashMap<String, Vec<Vector3<f32>>> = HashMap::new();
     let mut system = DiffuseSystem::new(config)?;
-    let tmp = output.with_extension("mcap.partial");
+    let tmp = sph_io::files::scratch_path(output);
     let start = Instant::now();
     let result = (|| -> Result<u64> {
         let mut out = Recorder::create(&tmp, &new_scene, RecordOptions::default())?;

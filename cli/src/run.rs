@@ -262,6 +262,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
     if let Some(dir) = &settings.ply {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
+    check_outputs(&opts, &settings, &out)?;
     let stop = stop_flag()?;
     let meta = SceneMeta {
         name: resolved.name.clone(),
@@ -320,6 +321,11 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
     let mut steps_done = 0u64;
     let mut steps = partial_steps;
     let mut handoff = resumed_handoff;
+    // A finished run deletes only a checkpoint it wrote or resumed from.
+    let mut wrote_checkpoint = opts
+        .resume
+        .as_ref()
+        .is_some_and(|p| sph_io::files::same_file(p, &settings.checkpoint));
     let looped = (|| -> Result<()> {
         if first_frame == 0 {
             let f = sim.frame(&FrameSteps::default(), 0, handoff, resolved.fields);
@@ -373,6 +379,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
             {
                 recorder.sync()?;
                 save_checkpoint(&settings, &sim, frame, &FrameSteps::default(), handoff)?;
+                wrote_checkpoint = true;
             }
         }
         Ok(())
@@ -419,8 +426,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
         }
         Outcome::Finished => {
             // The checkpoints this run wrote, or the one it resumed from, are stale now.
-            if settings.checkpoint.exists() && (settings.checkpoint_every > 0 || recorded.is_some())
-            {
+            if wrote_checkpoint && settings.checkpoint.exists() {
                 std::fs::remove_file(&settings.checkpoint).ok();
             }
         }
@@ -446,6 +452,45 @@ fn save_checkpoint(
             sim: sim.state(),
         },
     )
+}
+
+/// Checks, before anything is written, that the run's outputs are distinct files and that
+/// none would replace a file of another kind: the recording, the checkpoint, the report and
+/// the scene file (or the checkpoint resumed from).
+fn check_outputs(opts: &RunOptions, settings: &Settings, out: &Path) -> Result<()> {
+    use sph_io::files::{check_recording_replaceable, check_replaceable, same_file};
+    let input = opts.resume.clone().or_else(|| {
+        opts.scene
+            .as_ref()
+            .map(PathBuf::from)
+            .filter(|p| p.is_file())
+    });
+    let mut named: Vec<(&str, &Path)> = vec![
+        ("--out (or the scene's output.path)", out),
+        ("--checkpoint", &settings.checkpoint),
+    ];
+    if let Some(report) = &opts.report {
+        named.push(("--report", report));
+    }
+    for (k, (flag, path)) in named.iter().enumerate() {
+        if let Some(input) = &input
+            && same_file(path, input)
+            && !(opts.resume.is_some() && *flag == "--checkpoint")
+        {
+            bail!("{flag} {} is the input of the run", path.display());
+        }
+        for (other, path2) in &named[..k] {
+            if same_file(path, path2) {
+                bail!("{flag} and {other} are the same file, {}", path.display());
+            }
+        }
+    }
+    check_recording_replaceable(out).map_err(|e| anyhow!("--out: {e}"))?;
+    checkpoint::check_writable(&settings.checkpoint).map_err(|e| anyhow!("--checkpoint: {e}"))?;
+    if let Some(report) = &opts.report {
+        check_replaceable(report, b"{", "a JSON report").map_err(|e| anyhow!("--report: {e}"))?;
+    }
+    Ok(())
 }
 
 fn partial_path(out: &Path) -> PathBuf {

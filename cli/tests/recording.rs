@@ -249,6 +249,152 @@ fn bad_input_is_refused_and_writes_nothing() {
     assert_eq!(std::fs::read(&junk).unwrap(), b"not an mcap file at all");
 }
 
+/// No output of a command replaces its input, another of its outputs or a file of another
+/// kind, and a finished run deletes no checkpoint it did not write. (Each of these once lost
+/// a file: `--out scene.toml` wrote the recording over the scene, a run too short for a
+/// checkpoint deleted whatever lay at the checkpoint's path, `sph diffuse X.partial -o X`
+/// used its input as its scratch file.)
+#[test]
+fn outputs_never_replace_inputs_or_files_of_another_kind() {
+    let dir = temp("outputs");
+    std::fs::create_dir_all(&dir).unwrap();
+    let scene = dir.join("s.toml");
+    let text = String::from_utf8(
+        sph()
+            .args(["scene", "moving-cylinders"])
+            .output()
+            .unwrap()
+            .stdout,
+    )
+    .unwrap()
+    .replace("particle_radius = 1.0", "particle_radius = 3.0");
+    let text = text
+        .lines()
+        .map(|l| {
+            if l.starts_with("duration") {
+                "duration = 0.1"
+            } else {
+                l
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    std::fs::write(&scene, &text).unwrap();
+    let p = |name: &str| dir.join(name).to_string_lossy().into_owned();
+    let s = scene.to_string_lossy().into_owned();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec!["--out".into(), s.clone()], "--out"),
+        (
+            vec![
+                "--out".into(),
+                p("a.mcap"),
+                "--checkpoint".into(),
+                p("a.mcap"),
+            ],
+            "same file",
+        ),
+        (
+            vec![
+                "--out".into(),
+                p("b.mcap"),
+                "--checkpoint".into(),
+                s.clone(),
+            ],
+            "--checkpoint",
+        ),
+        (
+            vec!["--out".into(), p("c.mcap"), "--report".into(), p("c.mcap")],
+            "same file",
+        ),
+        (
+            vec!["--out".into(), p("d.mcap"), "--report".into(), s.clone()],
+            "--report",
+        ),
+        (
+            vec![
+                "--out".into(),
+                p("e.mcap"),
+                "--report".into(),
+                p("no/r.json"),
+            ],
+            "does not exist",
+        ),
+    ];
+    for (args, named) in cases {
+        let o = sph()
+            .args(["run", &s, "--quiet"])
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(named), "{args:?}: {err}");
+    }
+    assert_eq!(std::fs::read_to_string(&scene).unwrap(), text);
+    for name in ["a.mcap", "b.mcap", "c.mcap", "d.mcap", "e.mcap"] {
+        assert!(!dir.join(name).exists(), "{name} was written");
+    }
+    // A file of another kind at the checkpoint's path stops the run before it starts; an
+    // earlier checkpoint there is left alone by a run that writes none (3 frames, fewer
+    // than --checkpoint-every).
+    std::fs::write(dir.join("f.ckpt"), "notes").unwrap();
+    let o = sph()
+        .args(["run", &s, "--quiet", "--out", &p("f.mcap")])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        std::fs::read_to_string(dir.join("f.ckpt")).unwrap(),
+        "notes"
+    );
+    let o = sph()
+        .args(["run", &s, "--quiet", "--out", &p("g.mcap")])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let old = [b"SPHCKPT1".as_slice(), b"an older run's"].concat();
+    std::fs::write(dir.join("g.ckpt"), &old).unwrap();
+    let o = sph()
+        .args(["run", &s, "--quiet", "--out", &p("g.mcap")])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read(dir.join("g.ckpt")).unwrap(), old);
+    // The offline pass and repair: never into their input's scratch name, never over a
+    // scene file.
+    let rec = dir.join("g.mcap");
+    let copy = dir.join("g.mcap.partial");
+    std::fs::copy(&rec, &copy).unwrap();
+    let o = sph()
+        .arg("diffuse")
+        .arg(&copy)
+        .arg("-o")
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(copy.exists(), "the input was consumed");
+    for cmd in ["diffuse", "repair"] {
+        let o = sph()
+            .arg(cmd)
+            .arg(&rec)
+            .arg("-o")
+            .arg(&scene)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{cmd}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains("not an MCAP recording"));
+    }
+    assert_eq!(std::fs::read_to_string(&scene).unwrap(), text);
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
 #[test]
 fn offline_diffuse_rerun_rewrites_only_the_diffuse_channel() {
     let src = temp("offline-src.mcap");

@@ -8,9 +8,11 @@
 //! - [`reader`]: [`Recording`] gives typed [`Frame`]s back, from damaged files too;
 //!   [`repair`] rewrites a damaged file into a valid one.
 //! - [`ply`]: binary PLY point clouds.
+//! - [`files`]: scratch names and which destinations may be replaced.
 #![warn(missing_docs)]
 
 pub mod channels;
+pub mod files;
 pub mod frame;
 pub mod ply;
 pub mod reader;

@@ -495,6 +495,9 @@ pub enum RepairError {
         /// The cause.
         source: std::io::Error,
     },
+    /// The destination holds something that is not a recording.
+    #[error("{0}")]
+    Destination(String),
     /// Nothing in the source can be recovered.
     #[error("no complete frame can be recovered: {0}")]
     Nothing(String),
@@ -517,7 +520,10 @@ pub fn repair(source: &Path, dest: &Path) -> Result<Repaired, RepairError> {
         config: String::new(),
         program_version: String::new(),
     });
-    let tmp = dest.with_extension("mcap.repairing");
+    if !crate::files::same_file(source, dest) {
+        crate::files::check_recording_replaceable(dest).map_err(RepairError::Destination)?;
+    }
+    let tmp = crate::files::scratch_path(dest);
     let mut copied = 0;
     let mut dropped = None;
     let written = (|| -> Result<(), RecordError> {

@@ -1,0 +1,117 @@
+//! Where the tools write: a scratch name beside a destination, written first and renamed
+//! onto it, so a destination never holds half a file; and which destinations may be
+//! replaced, so no command overwrites a file that is not its own kind.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+/// A path beside `dest` that no file holds: `dest` with `.<process id>.tmp`, and a counter
+/// after it if that is taken (never an input of the command, which exists).
+pub fn scratch_path(dest: &Path) -> PathBuf {
+    let mut name = dest.as_os_str().to_owned();
+    name.push(format!(".{}.tmp", std::process::id()));
+    let base = PathBuf::from(name);
+    let mut path = base.clone();
+    let mut k = 1;
+    while path.exists() {
+        let mut name = base.as_os_str().to_owned();
+        name.push(format!(".{k}"));
+        path = PathBuf::from(name);
+        k += 1;
+    }
+    path
+}
+
+/// Whether `a` and `b` name the same file: the same file on disk when both exist, the same
+/// absolute path otherwise.
+pub fn same_file(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => std::path::absolute(a).ok() == std::path::absolute(b).ok(),
+    }
+}
+
+/// Checks that `dest` may be replaced by a file whose contents start with `magic`: its
+/// folder exists, and it does not exist, is empty, or already starts with `magic` (an earlier output of the same kind,
+/// damaged or not). Otherwise names what is there: a directory, or a file of another kind
+/// (a scene file given as `--out`, say), which is never overwritten.
+pub fn check_replaceable(dest: &Path, magic: &[u8], kind: &str) -> Result<(), String> {
+    let parent = dest.parent().filter(|p| !p.as_os_str().is_empty());
+    if let Some(dir) = parent.filter(|p| !p.is_dir()) {
+        let what = if dir.exists() {
+            "is not a directory"
+        } else {
+            "does not exist"
+        };
+        return Err(format!(
+            "cannot write {}: {} {what}",
+            dest.display(),
+            dir.display()
+        ));
+    }
+    let Ok(meta) = std::fs::metadata(dest) else {
+        return Ok(());
+    };
+    if meta.is_dir() {
+        return Err(format!("{} is a directory", dest.display()));
+    }
+    if !meta.is_file() {
+        return Err(format!("{} is not a regular file", dest.display()));
+    }
+    let mut head = Vec::with_capacity(magic.len());
+    std::fs::File::open(dest)
+        .and_then(|f| f.take(magic.len() as u64).read_to_end(&mut head))
+        .map_err(|e| format!("{}: {e}", dest.display()))?;
+    if head.is_empty() || head == magic {
+        Ok(())
+    } else {
+        Err(format!(
+            "{} exists and is not {kind}: it is not overwritten",
+            dest.display()
+        ))
+    }
+}
+
+/// [`check_replaceable`] for an MCAP recording.
+pub fn check_recording_replaceable(dest: &Path) -> Result<(), String> {
+    check_replaceable(dest, mcap::MAGIC, "an MCAP recording")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_absent_empty_or_same_kind_files_are_replaceable() {
+        let dir = std::env::temp_dir().join(format!("sph-io-files-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (scene, rec, empty) = (dir.join("s.toml"), dir.join("r.mcap"), dir.join("e"));
+        std::fs::write(&scene, "name = \"x\"\n").unwrap();
+        std::fs::write(&rec, [mcap::MAGIC, b"rest"].concat()).unwrap();
+        std::fs::write(&empty, b"").unwrap();
+        assert!(check_recording_replaceable(&dir.join("absent.mcap")).is_ok());
+        assert!(check_recording_replaceable(&rec).is_ok());
+        assert!(check_recording_replaceable(&empty).is_ok());
+        let e = check_recording_replaceable(&scene).unwrap_err();
+        assert!(e.contains("s.toml") && e.contains("not an MCAP"), "{e}");
+        assert!(
+            check_recording_replaceable(&dir)
+                .unwrap_err()
+                .contains("directory")
+        );
+        let nowhere = dir.join("missing").join("x.mcap");
+        assert!(
+            check_recording_replaceable(&nowhere)
+                .unwrap_err()
+                .contains("does not exist")
+        );
+        let tmp = scratch_path(&rec);
+        assert!(!tmp.exists() && tmp.parent() == rec.parent());
+        std::fs::write(&tmp, b"").unwrap();
+        let next = scratch_path(&rec);
+        assert!(next != tmp && !next.exists());
+        assert!(same_file(&rec, &dir.join(".").join("r.mcap")));
+        assert!(!same_file(&rec, &scene));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
