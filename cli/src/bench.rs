@@ -51,10 +51,16 @@ pub struct Options {
 }
 
 impl Options {
-    /// The reference dam break with the chosen solver.
+    /// The reference dam break with the chosen solver, refused (naming `--particle-radius`)
+    /// when the radius makes no valid scene or one this machine's memory cannot hold.
     fn config(&self) -> Result<Config> {
-        let mut config = reference_dam_break(self.particle_radius)?;
+        let flag = |e: crate::scene::SceneError| {
+            anyhow::anyhow!("`--particle-radius` {}: {}", self.particle_radius, e.reason)
+        };
+        let mut config = reference_dam_break(self.particle_radius).map_err(flag)?;
         config.solver = self.solver;
+        let n = World::planned_particles(&config).0 as usize;
+        crate::sim::check_memory(&config, self.diffuse.then_some(n)).map_err(flag)?;
         Ok(config)
     }
 }

@@ -24,12 +24,16 @@ use std::time::Duration;
 /// --fields position --diffuse-rule none`, 1.48·10⁶ fluid particles, peaks at 134 bytes a
 /// fluid particle, and with the diffuse pass and every field at `--particle-radius 0.2`
 /// at 188 and 750. A wall particle 20 bytes (position, volume and grid slot); each diffuse
-/// particle the cap allows 42 bytes (its 30 bytes of columns and the sort's copy of one).
-/// Bodies' own boundary particles, small beside these, are left out.
+/// particle the cap allows 42 bytes (its 30 bytes of columns and the sort's copy of one). A
+/// body's boundary particles 48 bytes (a moving one keeps its local and world positions,
+/// velocity, volume and grid slot), counted from the surface of the body's bounding box at
+/// the sampling spacing, which is more than the body's own surface holds for a convex body.
 struct MemoryNeed {
     fluid: f64,
     walls: f64,
     diffuse: f64,
+    /// Each body's boundary particles.
+    bodies: Vec<f64>,
     bytes: f64,
 }
 
@@ -38,24 +42,31 @@ impl MemoryNeed {
     const DFSPH_FLUID: f64 = 650.0;
     const WALL: f64 = 20.0;
     const DIFFUSE: f64 = 42.0;
+    const BODY: f64 = 48.0;
 
-    fn of(scene: &Resolved) -> Self {
-        let (fluid, walls) = World::planned_particles(&scene.fluid);
-        let per_fluid = match scene.fluid.solver {
+    /// The need of `fluid` with the diffuse `cap` and bodies of `bodies` particles each.
+    pub fn of(fluid: &sph_core::Config, diffuse_cap: Option<usize>, bodies: Vec<f64>) -> Self {
+        let (n, walls) = World::planned_particles(fluid);
+        let per_fluid = match fluid.solver {
             sph_core::Solver::Wcsph => Self::WCSPH_FLUID,
             sph_core::Solver::Dfsph(_) => Self::DFSPH_FLUID,
         };
-        let diffuse = scene.diffuse.as_ref().map_or(0.0, |d| d.cap as f64);
+        let diffuse = diffuse_cap.map_or(0.0, |c| c as f64);
+        let bytes = n * per_fluid
+            + walls * Self::WALL
+            + diffuse * Self::DIFFUSE
+            + bodies.iter().sum::<f64>() * Self::BODY;
         Self {
-            fluid,
+            fluid: n,
             walls,
             diffuse,
-            bytes: fluid * per_fluid + walls * Self::WALL + diffuse * Self::DIFFUSE,
+            bodies,
+            bytes,
         }
     }
 
-    /// Refuses the run if it needs more than `available` bytes, naming the diffuse cap when
-    /// the diffuse particles need the most and the particle radius otherwise.
+    /// Refuses the run if it needs more than `available` bytes, naming what needs the most:
+    /// a body, the diffuse cap, the domain (its walls), or else the particle radius.
     fn check(&self, available: Option<u64>) -> Result<(), SceneError> {
         let Some(available) = available else {
             return Ok(());
@@ -71,16 +82,24 @@ impl MemoryNeed {
                 format!("{g:.2e} GiB")
             }
         };
-        let key = if self.diffuse * Self::DIFFUSE > self.bytes / 2.0 {
-            "diffuse.cap"
+        let largest_body =
+            (0..self.bodies.len()).max_by(|&a, &b| self.bodies[a].total_cmp(&self.bodies[b]));
+        let key = match largest_body {
+            Some(k) if self.bodies[k] * Self::BODY > self.bytes / 2.0 => format!("body[{k}]"),
+            _ if self.diffuse * Self::DIFFUSE > self.bytes / 2.0 => "diffuse.cap".into(),
+            _ if self.walls * Self::WALL > self.bytes / 2.0 => "domain.max".into(),
+            _ => "simulation.particle_radius".into(),
+        };
+        let bodies = if self.bodies.is_empty() {
+            String::new()
         } else {
-            "simulation.particle_radius"
+            format!(", {:.3e} on bodies", self.bodies.iter().sum::<f64>())
         };
         Err(SceneError::new(
             key,
             format!(
-                "the run needs about {} ({:.3e} fluid and {:.3e} wall particles, room for \
-                 {:.3e} diffuse ones), more than the {} this machine has available",
+                "the run needs about {} ({:.3e} fluid and {:.3e} wall particles{bodies}, room \
+                 for {:.3e} diffuse ones), more than the {} this machine has available",
                 gib(self.bytes),
                 self.fluid,
                 self.walls,
@@ -89,6 +108,15 @@ impl MemoryNeed {
             ),
         ))
     }
+}
+
+/// Refuses a fluid (with room for `diffuse_cap` diffuse particles) this machine's available
+/// memory cannot hold.
+pub fn check_memory(
+    fluid: &sph_core::Config,
+    diffuse_cap: Option<usize>,
+) -> Result<(), SceneError> {
+    MemoryNeed::of(fluid, diffuse_cap, Vec::new()).check(available_memory())
 }
 
 /// Memory the system can give without swapping (`MemAvailable` of `/proc/meminfo`); `None`
@@ -123,7 +151,26 @@ impl Simulation {
     /// Builds the scene: the fluid, then each body sampled into it (removing the fluid it
     /// overlaps), then the diffuse system.
     pub fn build(scene: &Resolved) -> Result<Self, SceneError> {
-        MemoryNeed::of(scene).check(available_memory())?;
+        let spacing = 2.0 * scene.fluid.particle_radius;
+        let colliders = scene
+            .bodies
+            .iter()
+            .enumerate()
+            .map(|(k, body)| {
+                collider_shape(body, spacing, &scene.base_dir)
+                    .map_err(|e| SceneError::new(format!("body[{k}].{}", e.key), e.reason))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let body_particles = colliders
+            .iter()
+            .map(|(shape, _)| surface_bound(shape, spacing))
+            .collect();
+        MemoryNeed::of(
+            &scene.fluid,
+            scene.diffuse.as_ref().map(|d| d.cap),
+            body_particles,
+        )
+        .check(available_memory())?;
         let mut fluid = World::new(scene.fluid.clone())
             .map_err(|e| SceneError::new(config_key(&e.field), e.reason))?;
         let mut physics = PhysicsWorld::new();
@@ -132,10 +179,7 @@ impl Simulation {
         physics.integration_parameters.length_unit = 10.0 * scene.fluid.particle_radius;
         let mut coupling = Coupling::new(physics, &fluid);
         let mut shapes = Vec::new();
-        let spacing = 2.0 * scene.fluid.particle_radius;
-        for (k, body) in scene.bodies.iter().enumerate() {
-            let (shape, recorded) = collider_shape(body, spacing, &scene.base_dir)
-                .map_err(|e| SceneError::new(format!("body[{k}].{}", e.key), e.reason))?;
+        for (k, (body, (shape, recorded))) in scene.bodies.iter().zip(colliders).enumerate() {
             let rotation = euler_degrees(body.rotation);
             let pose = Pose::from_parts(Vector::from(body.position), rotation);
             let builder = if body.dynamic {
@@ -251,6 +295,17 @@ impl Simulation {
 fn clone_coupling(c: &Coupling) -> Coupling {
     let bytes = postcard::to_stdvec(c).expect("a coupling serialises");
     postcard::from_bytes(&bytes).expect("and deserialises")
+}
+
+/// An upper bound of the boundary particles a convex `shape` is sampled into at `spacing`:
+/// the points of a lattice of that spacing on the surface of its bounding box (a sphere's
+/// surface is half of its box's; a mesh may hold more, rarely much more).
+fn surface_bound(shape: &SharedShape, spacing: f32) -> f64 {
+    let aabb = shape.compute_local_aabb();
+    let e = (aabb.maxs - aabb.mins).to_array().map(|x| x as f64);
+    let s = spacing as f64;
+    let cells = e.map(|x| (x / s).ceil() + 1.0);
+    2.0 * (cells[0] * cells[1] + cells[0] * cells[2] + cells[1] * cells[2])
 }
 
 /// Rotation about x, then y, then z (fixed axes), in degrees.

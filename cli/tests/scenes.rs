@@ -264,6 +264,18 @@ fn bad_scene_files_name_the_key_and_line() {
             Some(17),
         ),
         (
+            "a domain too large for memory (its walls once cancelled to no particle)",
+            "max = [1.0, 1.0, 1.0]",
+            &["max = [1e18, 1e18, 1e18]"],
+            Some(8),
+        ),
+        (
+            "a body too large for memory",
+            "radius = 0.1",
+            &["radius = 1e6"],
+            Some(14),
+        ),
+        (
             "a body named as the domain's box",
             "name = \"ball\"",
             &["name = \"domain\""],

@@ -451,7 +451,10 @@ fn surface_lattice(min: [f32; 3], max: [f32; 3], spacing: f32) -> [f64; 3] {
 /// `(n_x + 1)(n_y + 1)(n_z + 1)` points less its interior's `(n_x − 1)(n_y − 1)(n_z − 1)`.
 pub fn box_surface_count(min: [f32; 3], max: [f32; 3], spacing: f32) -> f64 {
     let n = surface_lattice(min, max, spacing);
-    n.iter().map(|n| n + 1.0).product::<f64>() - n.iter().map(|n| n - 1.0).product::<f64>()
+    // Π(n + 1) − Π(n − 1) expanded, so that a box far larger than its spacing does not
+    // cancel to 0 in floating point: 2·Σ_{i<j} m_i·m_j − 4·Σ m_i + 8 with m = n + 1.
+    let m = n.map(|n| n + 1.0);
+    2.0 * (m[0] * m[1] + m[0] * m[2] + m[1] * m[2]) - 4.0 * (m[0] + m[1] + m[2]) + 8.0
 }
 
 #[cfg(test)]
@@ -472,8 +475,11 @@ mod tests {
                 "{max:?} at {spacing}"
             );
         }
-        // A spacing far too small counts without overflowing.
+        // A spacing far too small counts without overflowing, and a box far too large
+        // without cancelling to 0 (it once let a domain of 10¹⁸ m past the memory check).
         assert!(box_surface_count([0.0; 3], [128.0; 3], 1e-9) > 1e22);
+        let huge = box_surface_count([0.0; 3], [1e18; 3], 0.1);
+        assert!((huge / 6e38 - 1.0).abs() < 1e-6, "{huge}");
     }
 
     #[test]
