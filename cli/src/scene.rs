@@ -292,6 +292,18 @@ impl Scene {
         };
         positive("simulation.duration", s.duration)?;
         positive("simulation.fps", s.fps)?;
+        // A run records at least one whole frame, and frames no closer than the least step.
+        if s.duration < 1.0 / s.fps {
+            return Err(SceneError::new(
+                "simulation.duration",
+                format!(
+                    "{} s is shorter than one frame at simulation.fps = {} ({} s)",
+                    s.duration,
+                    s.fps,
+                    1.0 / s.fps
+                ),
+            ));
+        }
         let mut config = Config::new(
             s.particle_radius,
             Aabb::new(self.domain.min, self.domain.max),
@@ -308,6 +320,16 @@ impl Scene {
             config.dt_max = dt;
         }
         config.frame_interval = Some(1.0 / s.fps);
+        if 1.0 / s.fps < config.dt_min as f64 {
+            return Err(SceneError::new(
+                "simulation.fps",
+                format!(
+                    "frames {} s apart are closer than the least step the solver takes ({} s)",
+                    1.0 / s.fps,
+                    config.dt_min
+                ),
+            ));
+        }
         config.solver = solver;
         if self.fluid.is_empty() {
             return Err(SceneError::new(

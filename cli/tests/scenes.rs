@@ -270,6 +270,24 @@ fn bad_scene_files_name_the_key_and_line() {
             Some(8),
         ),
         (
+            "a support radius of more than ten particle radii",
+            "duration = 0.2",
+            &["duration = 0.2\nsupport_radius = 5.0"],
+            Some(5),
+        ),
+        (
+            "a duration shorter than one frame",
+            "duration = 0.2",
+            &["duration = 0.001"],
+            Some(4),
+        ),
+        (
+            "overlapping fluid blocks",
+            "max = [0.4, 0.4, 0.4]",
+            &["max = [0.4, 0.4, 0.4]\n[[fluid]]\nmin = [0.2, 0.2, 0.2]\nmax = [0.5, 0.5, 0.5]"],
+            Some(13),
+        ),
+        (
             "a body too large for memory",
             "radius = 0.1",
             &["radius = 1e6"],

@@ -3,6 +3,12 @@
 use crate::ConfigError;
 use serde::{Deserialize, Serialize};
 
+/// The largest support radius, in particle radii (**\[choice\]**): 10 `r` is five particle
+/// spacings, about 520 neighbours a particle against 33 at the default 4 `r`; beyond it a
+/// step sums over thousands of neighbours, and finding the walls' rest distance alone takes
+/// minutes.
+pub const MAX_SUPPORT: f32 = 10.0;
+
 /// An axis-aligned box, `min` to `max`, in metres.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Aabb {
@@ -197,12 +203,14 @@ impl Config {
         positive("particle_radius", self.particle_radius)?;
         if let Some(h) = self.support_radius {
             positive("support_radius", h)?;
-            if h < 2.0 * self.particle_radius {
+            if h < 2.0 * self.particle_radius || h > MAX_SUPPORT * self.particle_radius {
                 return Err(ConfigError::new(
                     "support_radius",
                     format!(
-                        "must be at least 2·particle_radius = {}, got {h}",
-                        2.0 * self.particle_radius
+                        "must lie between 2·particle_radius = {} and {MAX_SUPPORT}·particle_radius \
+                         = {}, got {h}",
+                        2.0 * self.particle_radius,
+                        MAX_SUPPORT * self.particle_radius
                     ),
                 ));
             }
@@ -252,6 +260,15 @@ impl Config {
                 return Err(ConfigError::new(
                     format!("fluid[{k}].max"),
                     format!("must exceed fluid[{k}].min on every axis"),
+                ));
+            }
+            if let Some(j) = self.fluid[..k]
+                .iter()
+                .position(|b| (0..3).all(|a| block.min[a] < b.max[a] && b.min[a] < block.max[a]))
+            {
+                return Err(ConfigError::new(
+                    format!("fluid[{k}]"),
+                    format!("overlaps fluid[{j}]: their particles would coincide"),
                 ));
             }
             if !self.domain.contains(block) {

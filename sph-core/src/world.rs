@@ -384,6 +384,27 @@ impl World {
                 10.0 * v_max
             }
         };
+        // The particle mass, ρ0² (pressures enter as p/ρ²) and the pressure stiffness ρ0·c²/7
+        // must be normal numbers in f32, or the first step fails on a non-finite value that
+        // names no setting.
+        let stiffness = rest_density * speed_of_sound * speed_of_sound / 7.0;
+        if !(rest_density * d * d * d).is_normal()
+            || !(rest_density * rest_density).is_normal()
+            || !stiffness.is_normal()
+        {
+            let field = if config.speed_of_sound.is_some() {
+                "speed_of_sound"
+            } else {
+                "rest_density"
+            };
+            return Err(ConfigError::new(
+                field,
+                format!(
+                    "rest_density {rest_density} kg/m³ with a speed of sound of {speed_of_sound} \
+                     m/s and particles {d} m across is out of single precision's range"
+                ),
+            ));
+        }
         let kernel = CubicSpline::new(h);
         let params = Params {
             kernel,

@@ -43,6 +43,34 @@ fn invalid_configurations_name_the_field() {
         }),
         "rest_density"
     );
+    // Values each of which once passed validation and failed at the first step on a
+    // non-finite velocity that named no setting, or hung finding the walls' rest distance.
+    assert_eq!(
+        field_of(Config {
+            support_radius: Some(1.0),
+            ..base()
+        }),
+        "support_radius"
+    );
+    for rho in [1e38, 1e-38] {
+        assert_eq!(
+            field_of(Config {
+                rest_density: rho,
+                ..base()
+            }),
+            "rest_density"
+        );
+    }
+    assert_eq!(
+        field_of(Config {
+            speed_of_sound: Some(1e30),
+            ..base()
+        }),
+        "speed_of_sound"
+    );
+    let mut twice = base();
+    twice.fluid.push(Aabb::new([0.05; 3], [0.15; 3]));
+    assert_eq!(field_of(twice), "fluid[1]");
     assert_eq!(
         field_of(Config {
             gravity: [0.0, f32::NAN, 0.0],
