@@ -104,6 +104,12 @@ pub fn info(path: &Path, json: bool) -> Result<()> {
     if let Some(e) = all.error {
         bail!("{}: {e}", path.display());
     }
+    if all.frames == 0 {
+        bail!(
+            "{}: an MCAP file, but it holds no frame of an sph recording",
+            path.display()
+        );
+    }
     Ok(())
 }
 

@@ -190,9 +190,12 @@ fn files_that_are_not_recordings_are_named_so() {
     let text = temp("text.mcap");
     std::fs::write(&text, b"[simulation]\nparticle_radius = 0.05\n").unwrap();
     let out = temp("never-diffuse.mcap");
+    let folder = temp("a-folder.mcap");
+    std::fs::create_dir_all(&folder).unwrap();
     for (file, why) in [
         (&empty, "the file is empty"),
         (&text, "it does not begin with MCAP's magic bytes"),
+        (&folder, "it is not a regular file"),
     ] {
         for args in [
             vec!["info".to_string()],
@@ -211,6 +214,20 @@ fn files_that_are_not_recordings_are_named_so() {
             assert!(!out.exists(), "{args:?} wrote a file");
         }
     }
+    // A valid MCAP file without a frame is not taken for an empty run.
+    let frameless = temp("frameless.mcap");
+    let meta = sph_io::SceneMeta {
+        name: "nothing".into(),
+        config: String::new(),
+        program_version: String::new(),
+    };
+    sph_io::Recorder::create(&frameless, &meta, Default::default())
+        .unwrap()
+        .finish()
+        .unwrap();
+    let o = sph().arg("info").arg(&frameless).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("holds no frame"));
 }
 
 #[test]

@@ -19,12 +19,12 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum ReadError {
     /// The file could not be opened or mapped.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Io {
         /// The recording's path.
         path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (in the message, not a separate source, so that it is printed once).
+        cause: std::io::Error,
     },
     /// The file is damaged or cut short after `frames` complete frames.
     #[error("damaged or truncated after {frames} complete frame(s): {detail}")]
@@ -93,9 +93,15 @@ impl Recording {
     pub fn open(path: &Path) -> Result<Self, ReadError> {
         let io_err = |source| ReadError::Io {
             path: path.to_path_buf(),
-            source,
+            cause: source,
         };
         let file = File::open(path).map_err(io_err)?;
+        if !file.metadata().map_err(io_err)?.is_file() {
+            return Err(ReadError::NotMcap {
+                path: path.to_path_buf(),
+                reason: "it is not a regular file",
+            });
+        }
         // Safety: the map is read-only; a recording being appended to by another process
         // only grows, and every read below is bounds-checked by the MCAP reader.
         let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io_err)?;
@@ -488,12 +494,12 @@ pub enum RepairError {
     #[error(transparent)]
     Write(#[from] RecordError),
     /// The repaired file could not be put in place.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Rename {
         /// The destination.
         path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (in the message, not a separate source, so that it is printed once).
+        cause: std::io::Error,
     },
     /// The destination holds something that is not a recording.
     #[error("{0}")]
@@ -546,9 +552,9 @@ pub fn repair(source: &Path, dest: &Path) -> Result<Repaired, RepairError> {
         return Err(e.into());
     }
     drop(recording);
-    std::fs::rename(&tmp, dest).map_err(|source| RepairError::Rename {
+    std::fs::rename(&tmp, dest).map_err(|cause| RepairError::Rename {
         path: dest.to_path_buf(),
-        source,
+        cause,
     })?;
     Ok(Repaired {
         frames: copied,

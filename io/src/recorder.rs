@@ -23,20 +23,20 @@ use std::time::{Duration, Instant};
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     /// The file could not be created or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Io {
         /// The recording's path.
         path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (in the message, not a separate source, so that it is printed once).
+        cause: std::io::Error,
     },
     /// The MCAP writer failed.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Mcap {
         /// The recording's path.
         path: PathBuf,
-        /// The cause.
-        source: mcap::McapError,
+        /// The cause (in the message, not a separate source, so that it is printed once).
+        cause: mcap::McapError,
     },
     /// The background writer stopped (after an error, reported by `finish`).
     #[error("the recording thread has stopped")]
@@ -143,11 +143,11 @@ impl Recorder {
     ) -> Result<Self, RecordError> {
         let io_err = |source| RecordError::Io {
             path: path.to_path_buf(),
-            source,
+            cause: source,
         };
         let mcap_err = |source| RecordError::Mcap {
             path: path.to_path_buf(),
-            source,
+            cause: source,
         };
         let file = File::create(path).map_err(io_err)?;
         let mut writer = mcap::WriteOptions::new()
@@ -205,7 +205,7 @@ impl Recorder {
     fn mcap_err(&self, source: mcap::McapError) -> RecordError {
         RecordError::Mcap {
             path: self.path.clone(),
-            source,
+            cause: source,
         }
     }
 
@@ -270,7 +270,7 @@ impl Recorder {
         finished.map_err(|e| self.mcap_err(e))?;
         let io_err = |source| RecordError::Io {
             path: self.path.clone(),
-            source,
+            cause: source,
         };
         let file = self
             .writer
