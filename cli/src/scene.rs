@@ -35,7 +35,7 @@ pub struct Simulation {
     pub support_radius: Option<f32>,
     #[serde(default = "defaults::rest_density")]
     pub rest_density: f32,
-    #[serde(default = "defaults::gravity")]
+    #[serde(default = "defaults::gravity", deserialize_with = "three::exact")]
     pub gravity: [f32; 3],
     #[serde(default = "defaults::viscosity")]
     pub viscosity: f32,
@@ -71,14 +71,18 @@ pub struct DfsphKeys {
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Domain {
+    #[serde(deserialize_with = "three::exact")]
     pub min: [f32; 3],
+    #[serde(deserialize_with = "three::exact")]
     pub max: [f32; 3],
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Block {
+    #[serde(deserialize_with = "three::exact")]
     pub min: [f32; 3],
+    #[serde(deserialize_with = "three::exact")]
     pub max: [f32; 3],
 }
 
@@ -103,27 +107,69 @@ pub struct Body {
     pub shape: ShapeKind,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub radius: Option<f32>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "three::optional"
+    )]
     pub half_extents: Option<[f32; 3]>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub half_height: Option<f32>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tube_radius: Option<f32>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "three::list"
+    )]
     pub points: Option<Vec<[f32; 3]>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub file: Option<PathBuf>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<f32>,
+    #[serde(deserialize_with = "three::exact")]
     pub position: [f32; 3],
-    #[serde(default)]
+    #[serde(default, deserialize_with = "three::exact")]
     pub rotation: [f32; 3],
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(
+        default,
+        skip_serializing_if = "is_zero",
+        deserialize_with = "three::exact"
+    )]
     pub velocity: [f32; 3],
     #[serde(default)]
     pub dynamic: bool,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub density: Option<f32>,
+}
+
+/// Vectors of exactly three numbers: serde's arrays take the first three of a longer list
+/// and drop the rest, so `gravity = [0, -9.81, 0, 42]` ran without a word.
+mod three {
+    use serde::de::{Deserialize, Deserializer, Error};
+
+    fn of<E: Error>(v: Vec<f32>) -> Result<[f32; 3], E> {
+        let n = v.len();
+        v.try_into()
+            .map_err(|_| E::invalid_length(n, &"a vector of three numbers"))
+    }
+
+    pub fn exact<'de, D: Deserializer<'de>>(d: D) -> Result<[f32; 3], D::Error> {
+        of(Vec::deserialize(d)?)
+    }
+
+    pub fn optional<'de, D: Deserializer<'de>>(d: D) -> Result<Option<[f32; 3]>, D::Error> {
+        of(Vec::deserialize(d)?).map(Some)
+    }
+
+    pub fn list<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<[f32; 3]>>, D::Error> {
+        let points: Vec<Vec<f32>> = Vec::deserialize(d)?;
+        points
+            .into_iter()
+            .map(of)
+            .collect::<Result<_, _>>()
+            .map(Some)
+    }
 }
 
 fn is_zero(v: &[f32; 3]) -> bool {

@@ -270,6 +270,12 @@ fn bad_scene_files_name_the_key_and_line() {
             Some(8),
         ),
         (
+            "a vector of four numbers (its fourth was once dropped)",
+            "min = [0.0, 0.0, 0.0]",
+            &["min = [0.0, 0.0, 0.0, 1.0]"],
+            Some(7),
+        ),
+        (
             "a support radius of more than ten particle radii",
             "duration = 0.2",
             &["duration = 0.2\nsupport_radius = 5.0"],
