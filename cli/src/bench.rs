@@ -259,6 +259,10 @@ pub fn run(opts: &Options) -> Result<Report> {
     }
     let wall = start.elapsed();
     let steps = step_times.len();
+    if steps == 0 {
+        let d = opts.duration.unwrap_or(0.0);
+        anyhow::bail!("`--duration` {d} s is shorter than one step: nothing was timed");
+    }
     let peak = rss_bytes("VmHWM:");
     let bytes_per_fluid_particle = peak.map(|b| b as f64 / n as f64);
     let simulation_bytes_per_fluid_particle = peak

@@ -82,7 +82,8 @@ pub fn frame_of(
     fields: FluidFields,
 ) -> Frame {
     let fluid = &steps.fluid;
-    let total = |f: fn(&StepInfo) -> Duration| fluid.iter().map(|s| ms(f(s))).sum::<f64>();
+    // `+ 0.0`: an empty sum is −0.0, which frame 0 (no steps) recorded.
+    let total = |f: fn(&StepInfo) -> Duration| fluid.iter().map(|s| ms(f(s))).sum::<f64>() + 0.0;
     let dts = fluid.iter().map(|s| s.dt as f64);
     let n = fluid.len().max(1) as f64;
     let dt_min = if fluid.is_empty() {
@@ -95,7 +96,7 @@ pub fn frame_of(
         frame,
         steps: fluid.len() as u64,
         dt_min,
-        dt_mean: dts.clone().sum::<f64>() / n,
+        dt_mean: dts.clone().sum::<f64>() / n + 0.0,
         dt_max: dts.fold(0.0, f64::max),
         max_density_error: fluid
             .iter()

@@ -390,6 +390,17 @@ impl Scene {
         let mut names = std::collections::HashSet::new();
         for (k, b) in self.body.iter().enumerate() {
             b.validate(&format!("body[{k}]"))?;
+            let (lo, hi) = (self.domain.min, self.domain.max);
+            if (0..3).any(|a| !(lo[a]..=hi[a]).contains(&b.position[a])) {
+                return Err(SceneError::new(
+                    format!("body[{k}].position"),
+                    format!(
+                        "{:?} is outside the domain {lo:?}–{hi:?}: the body would never meet \
+                         the fluid",
+                        b.position
+                    ),
+                ));
+            }
             if b.name == sph_io::channels::DOMAIN_ENTITY {
                 return Err(SceneError::new(
                     format!("body[{k}].name"),

@@ -294,6 +294,12 @@ fn bad_scene_files_name_the_key_and_line() {
             Some(13),
         ),
         (
+            "a body outside the domain",
+            "position = [0.7, 0.1, 0.5]",
+            &["position = [5.0, 0.1, 0.5]"],
+            Some(18),
+        ),
+        (
             "a body too large for memory",
             "radius = 0.1",
             &["radius = 1e6"],

@@ -228,7 +228,10 @@ impl Config {
         if self.dt_min > self.dt_max {
             return Err(ConfigError::new(
                 "dt_min",
-                format!("{} exceeds dt_max = {}", self.dt_min, self.dt_max),
+                format!(
+                    "the step's upper bound, {} s, is below its lower bound, {} s",
+                    self.dt_max, self.dt_min
+                ),
             ));
         }
         if let Some(f) = self.frame_interval

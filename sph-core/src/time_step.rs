@@ -2,10 +2,12 @@
 //! time-stepping for PCISPH"), and the cut that makes steps end on output frames.
 
 /// The CFL step: the largest `Δt` for which no particle moves more than a fraction `λ` of a
-/// particle diameter `d` per step at the signal speed `c + v_max` (the acoustic and the
-/// advective condition of Ihmsen et al. 2010, eq. 9, combined as WCSPH needs), nor further
-/// than `λ/2 · d` through acceleration alone (`Δt ≤ λ/2·√(d/a_max)`, their force condition).
-/// Clamped to `[dt_min, dt_max]`.
+/// particle diameter `d` per step at the signal speed `c + v_max` (Ihmsen et al. 2010's
+/// advective condition, written for PCISPH with `v_max` alone, with the speed of sound added
+/// as a weakly compressible fluid needs: Monaghan 1992, Becker & Teschner 2007), nor further
+/// than `λ/2 · d` through acceleration alone (`Δt ≤ λ/2·√(d/a_max)`, Ihmsen et al.'s force
+/// condition). Clamped to `[dt_min, dt_max]`. **\[choice\]** `d = 2r`, half the support
+/// radius at the default `h = 4r`: steps twice as short as the same `λ` over `h`.
 pub fn cfl_time_step(
     cfl: f32,
     diameter: f32,
