@@ -45,7 +45,11 @@
 //!   Kept whole, as in the papers, it is one of the three things that put the Martin–Moyce
 //!   front 17% ahead (with the density gate above and WCSPH's unbounded viscosity);
 //!   dropped (a pure position correction), the density solve no longer converges at
-//!   3–4.5 ms, because the kept expansion is what warm-starts it.
+//!   3–4.5 ms, because the kept expansion is what warm-starts it. This is not physics:
+//!   positions and velocities then disagree by half the correction, which takes kinetic
+//!   energy out of the flow, a numerical damping. It, the density gate and the step bound
+//!   were chosen against the hydrostatic column, the Martin–Moyce front and the tank's
+//!   weight, so those tests guard the choices rather than validate them independently.
 //! - *Step bound* `Δt ≤` [`STEP_BOUND`]`·√(d/|g|)` besides the CFL condition without the
 //!   speed of sound: the column passes every check at 2.78 ms (`d` = 1 cm) and at 4.17 ms
 //!   (`d` = 2.5 cm), and fails at 3.33 ms and 5.0 ms; 0.09 lies between at both spacings.
