@@ -275,8 +275,26 @@ impl DiffuseArgs {
         if let Some(s) = self.seed {
             c.seed = s;
         }
-        c.validate()
-            .map_err(|e| anyhow::anyhow!("diffuse flags: {e}"))?;
+        c.validate().map_err(|e| {
+            // The flag that set the field, when one did.
+            let flags = [
+                ("kinetic_energy", "--energy", self.energy.is_some()),
+                (
+                    "velocity_difference",
+                    "--velocity-difference",
+                    self.velocity_difference.is_some(),
+                ),
+                ("k_max", "--k-max", self.k_max.is_some()),
+                ("cap", "--diffuse-cap", self.diffuse_cap.is_some()),
+            ];
+            match flags
+                .iter()
+                .find(|(field, _, given)| *given && e.field.starts_with(field))
+            {
+                Some((_, flag, _)) => anyhow::anyhow!("`{flag}`: {}", e.reason),
+                None => anyhow::anyhow!("diffuse flags: {e}"),
+            }
+        })?;
         Ok(Some(c))
     }
 

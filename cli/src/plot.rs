@@ -409,7 +409,18 @@ pub fn plot(files: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
     if files.is_empty() {
         bail!("give at least one recording");
     }
-    let stats: Vec<Stats> = files.iter().map(|f| read_stats(f)).collect::<Result<_>>()?;
+    let mut stats: Vec<Stats> = files.iter().map(|f| read_stats(f)).collect::<Result<_>>()?;
+    // Recordings of the same name from different folders get folders of their own:
+    // `run`, `run-2`, `run-3`, … in the order given.
+    let mut seen = std::collections::HashSet::new();
+    for s in &mut stats {
+        let stem = s.label.clone();
+        let mut k = 1;
+        while !seen.insert(s.label.clone()) {
+            k += 1;
+            s.label = format!("{stem}-{k}");
+        }
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut fonts = resvg::usvg::fontdb::Database::new();
     fonts.load_system_fonts();
