@@ -126,7 +126,7 @@ fn diffuse_cost(opts: &Options, steps: usize) -> Result<DiffuseCost> {
     let start = Instant::now();
     while world.time() < 0.6 || diffuse.particles().len() < n * 9 / 10 {
         let dt = world.step()?.dt;
-        diffuse.step(&FluidState::of_world(&world), dt);
+        diffuse.step(&FluidState::of_world(&world), dt)?;
         if world.time() > 2.0 {
             anyhow::bail!(
                 "the diffuse count stayed at {} of {n} until t = 2 s",
@@ -146,7 +146,7 @@ fn diffuse_cost(opts: &Options, steps: usize) -> Result<DiffuseCost> {
         let t = Instant::now();
         let dt = world.step()?.dt;
         fluid.push(t.elapsed().as_secs_f64() * 1e3);
-        let s = diffuse.step(&FluidState::of_world(&world), dt);
+        let s = diffuse.step(&FluidState::of_world(&world), dt)?;
         one_way.push((s.generation + s.advection).as_secs_f64() * 1e3);
         generation.push(s.generation.as_secs_f64() * 1e3);
         advection.push(s.advection.as_secs_f64() * 1e3);

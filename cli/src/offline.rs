@@ -177,9 +177,13 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
                 let n = f.stats.steps.max(1);
                 let dt = ((f.stats.time - t0) / n as f64) as f32;
                 if dt > 0.0 {
-                    system.compute_rates(&state);
+                    system.compute_rates(&state).context("the recorded fluid")?;
                     for _ in 0..n {
-                        steps.push(system.advance_with_rates(&state, dt));
+                        steps.push(
+                            system
+                                .advance_with_rates(&state, dt)
+                                .context("the recorded fluid")?,
+                        );
                     }
                 }
             }

@@ -225,7 +225,7 @@ impl Simulation {
         if let Some(d) = &mut self.diffuse {
             steps
                 .diffuse
-                .push(d.step(&FluidState::of_world(&self.fluid), info.dt));
+                .push(d.step(&FluidState::of_world(&self.fluid), info.dt)?);
         }
         Ok(())
     }

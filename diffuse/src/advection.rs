@@ -152,7 +152,9 @@ pub fn advect(
                     *kind = k;
                     *fate = if *life < 0.0 {
                         Fate::Expired
-                    } else if (0..3).any(|a| new_x[a] < lo[a] || new_x[a] > hi[a]) {
+                    } else if (0..3).any(|a| !(new_x[a] >= lo[a] && new_x[a] <= hi[a])) {
+                        // Written so that a non-finite position (a particle inserted at NaN)
+                        // leaves the domain too.
                         Fate::LeftDomain
                     } else if fluid
                         .obstacles

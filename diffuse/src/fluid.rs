@@ -187,7 +187,92 @@ pub struct FluidState<'a> {
     pub obstacles: Option<Obstacles<'a>>,
 }
 
+/// A [`FluidState`] or step the diffuse pass cannot use; `field` names the part.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("invalid `{field}`: {reason}")]
+pub struct FluidStateError {
+    /// The offending field of [`FluidState`], or `dt`.
+    pub field: String,
+    /// Why.
+    pub reason: String,
+}
+
+impl FluidStateError {
+    fn new(field: &str, reason: String) -> Self {
+        Self {
+            field: field.into(),
+            reason,
+        }
+    }
+}
+
 impl<'a> FluidState<'a> {
+    /// Checks what the pass relies on: one velocity (and density, if given) a particle, the
+    /// grid built over these positions with cells of the kernel's support radius, a positive
+    /// particle radius and mass, and each obstacle set's grid over its positions. An engine
+    /// that fills the fields itself gets an error naming the field, where a mismatch would
+    /// otherwise index out of bounds or give wrong neighbours silently.
+    pub fn validate(&self) -> Result<(), FluidStateError> {
+        let n = self.positions.len();
+        if self.velocities.len() != n {
+            return Err(FluidStateError::new(
+                "velocities",
+                format!("{} velocities for {n} positions", self.velocities.len()),
+            ));
+        }
+        if let Some(d) = self.densities
+            && d.len() != n
+        {
+            return Err(FluidStateError::new(
+                "densities",
+                format!("{} densities for {n} positions", d.len()),
+            ));
+        }
+        if self.grid.len() != n {
+            return Err(FluidStateError::new(
+                "grid",
+                format!(
+                    "built over {} points, not the {n} positions",
+                    self.grid.len()
+                ),
+            ));
+        }
+        let h = self.kernel.support_radius();
+        if (self.grid.cell_size() - h).abs() > 1e-6 * h {
+            return Err(FluidStateError::new(
+                "grid",
+                format!(
+                    "cells of {} where the kernel's support radius is {h}",
+                    self.grid.cell_size()
+                ),
+            ));
+        }
+        for (field, v) in [
+            ("particle_radius", self.particle_radius),
+            ("particle_mass", self.particle_mass),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(FluidStateError::new(
+                    field,
+                    format!("must be positive and finite, got {v}"),
+                ));
+            }
+        }
+        for set in self.obstacles.iter().flat_map(|o| o.sets.iter().flatten()) {
+            if set.grid().len() != set.positions().len() {
+                return Err(FluidStateError::new(
+                    "obstacles",
+                    format!(
+                        "a grid built over {} points for {} positions",
+                        set.grid().len(),
+                        set.positions().len()
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// The state of `world` after its last step.
     pub fn of_world(world: &'a World) -> Self {
         let boundary = world.boundary();

@@ -26,7 +26,7 @@ pub mod two_way;
 pub mod wave_crest;
 
 pub use config::{DiffuseConfig, DiffuseConfigError, KindParams, Range, Rule};
-pub use fluid::{FluidColumns, FluidState, ObstacleSet, Obstacles};
+pub use fluid::{FluidColumns, FluidState, FluidStateError, ObstacleSet, Obstacles};
 pub use particles::{DiffuseParticles, Fate, Kind, Removed};
 
 use generation::NewParticle;
@@ -73,6 +73,32 @@ pub struct DiffuseState {
 }
 
 /// The diffuse particles of a run and the state of their generator.
+///
+/// An engine's loop: step the fluid, then the diffuse pass over the fluid it left.
+///
+/// ```
+/// use sph_core::{Aabb, Config, World};
+/// use sph_diffuse::{DiffuseConfig, DiffuseSystem, FluidState};
+///
+/// let mut config = Config::new(0.02, Aabb::new([0.0; 3], [0.8, 0.4, 0.2]));
+/// config.fluid.push(Aabb::new([0.0; 3], [0.2, 0.3, 0.2]));
+/// let mut world = World::new(config).unwrap();
+/// let mut diffuse = DiffuseSystem::new(DiffuseConfig {
+///     // Emit from slower flow than scene 2's thresholds, so that this short run emits.
+///     kinetic_energy: sph_diffuse::Range { min: 0.05, max: 1.0 },
+///     velocity_difference: sph_diffuse::Range { min: 0.1, max: 1.0 },
+///     k_max: 500.0,
+///     ..Default::default()
+/// })
+/// .unwrap();
+/// for _ in 0..300 {
+///     let info = world.step().unwrap();
+///     let stats = diffuse.step(&FluidState::of_world(&world), info.dt).unwrap();
+///     assert!(stats.live.spray + stats.live.foam + stats.live.bubble <= 650_000);
+/// }
+/// let spray_foam_bubbles = diffuse.particles().positions();
+/// assert!(!spray_foam_bubbles.is_empty(), "the collapsing column emitted");
+/// ```
 #[derive(Clone, Debug)]
 pub struct DiffuseSystem {
     config: DiffuseConfig,
@@ -177,8 +203,15 @@ impl DiffuseSystem {
     }
 
     /// One diffuse step after a fluid step of length `dt`: generation, then advection of all
-    /// particles (the new ones included, as Algorithm 1 does), then deletion.
-    pub fn step(&mut self, fluid: &FluidState, dt: f32) -> DiffuseStepStats {
+    /// particles (the new ones included, as Algorithm 1 does), then deletion. Refuses a
+    /// `fluid` that fails [`FluidState::validate`] and a `dt` that is not positive and finite,
+    /// changing nothing.
+    pub fn step(
+        &mut self,
+        fluid: &FluidState,
+        dt: f32,
+    ) -> Result<DiffuseStepStats, FluidStateError> {
+        check_step(fluid, dt)?;
         let start = Instant::now();
         let mut columns = std::mem::take(&mut self.columns);
         columns.gather(fluid);
@@ -193,11 +226,12 @@ impl DiffuseSystem {
             self.advance(fluid, &columns, dt, start, Some(rates))
         };
         self.columns = columns;
-        stats
+        Ok(stats)
     }
 
     /// Computes the generation rates of the fluid's current state, for [`Self::advance_with_rates`].
-    pub fn compute_rates(&mut self, fluid: &FluidState) {
+    pub fn compute_rates(&mut self, fluid: &FluidState) -> Result<(), FluidStateError> {
+        fluid.validate()?;
         match self.config.rule {
             Rule::None => {
                 self.rates.clear();
@@ -208,15 +242,28 @@ impl DiffuseSystem {
                 generation::emission_rates(fluid, &self.columns, &self.config, &mut self.rates)
             }
         }
+        Ok(())
     }
 
     /// A step that reuses the rates of the last [`Self::compute_rates`]: the offline pass runs
-    /// several steps against one recorded fluid frame this way.
-    ///
-    /// # Panics
-    /// If the rates were computed for a fluid of another size.
-    pub fn advance_with_rates(&mut self, fluid: &FluidState, dt: f32) -> DiffuseStepStats {
-        assert_eq!(self.rates.len(), fluid.len(), "compute_rates first");
+    /// several steps against one recorded fluid frame this way. Refuses what [`Self::step`]
+    /// refuses, and rates computed for a fluid of another size (or not computed).
+    pub fn advance_with_rates(
+        &mut self,
+        fluid: &FluidState,
+        dt: f32,
+    ) -> Result<DiffuseStepStats, FluidStateError> {
+        check_step(fluid, dt)?;
+        if self.rates.len() != fluid.len() {
+            return Err(FluidStateError {
+                field: "positions".into(),
+                reason: format!(
+                    "{} fluid particles, but the rates were computed for {} (compute_rates first)",
+                    fluid.len(),
+                    self.rates.len()
+                ),
+            });
+        }
         let start = Instant::now();
         let rates = std::mem::take(&mut self.rates);
         let mut columns = std::mem::take(&mut self.columns);
@@ -230,7 +277,7 @@ impl DiffuseSystem {
         );
         self.rates = rates;
         self.columns = columns;
-        stats
+        Ok(stats)
     }
 
     /// Generation, advection and deletion, with the fluid's `columns` gathered.
@@ -292,4 +339,16 @@ impl DiffuseSystem {
         self.steps += 1;
         stats
     }
+}
+
+/// The checks of a step: the fluid's ([`FluidState::validate`]) and a positive, finite `dt`.
+fn check_step(fluid: &FluidState, dt: f32) -> Result<(), FluidStateError> {
+    fluid.validate()?;
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(FluidStateError {
+            field: "dt".into(),
+            reason: format!("must be positive and finite, got {dt}"),
+        });
+    }
+    Ok(())
 }

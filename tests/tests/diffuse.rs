@@ -32,7 +32,7 @@ fn spray_follows_the_ballistic_parabola() {
     sys.insert(x0, v0, 10.0);
     let dt = 1e-3_f32;
     for n in 1..=150 {
-        sys.step(&fluid, dt);
+        sys.step(&fluid, dt).unwrap();
         assert_eq!(sys.particles().kinds()[0], Kind::Spray);
         let t = n as f32 * dt;
         let g = Vector3::new(0.0, -G, 0.0);
@@ -63,7 +63,7 @@ fn a_bubble_rises_to_the_surface_and_turns_into_foam() {
     let mut was_bubble = false;
     let mut became_foam_at = None;
     for n in 0..3000 {
-        sys.step(&fluid, dt);
+        sys.step(&fluid, dt).unwrap();
         let p = sys.particles();
         assert_eq!(p.len(), 1, "alive after {n} steps");
         let (y, kind) = (p.positions()[0].y, p.kinds()[0]);
@@ -105,7 +105,7 @@ fn foam_on_a_still_pool_stays_on_the_surface_and_expires() {
     let mut steps = 0;
     let mut expired = 0;
     while steps < 2000 {
-        let s = sys.step(&fluid, dt);
+        let s = sys.step(&fluid, dt).unwrap();
         steps += 1;
         expired += s.removed.expired;
         if sys.particles().is_empty() {
@@ -157,7 +157,7 @@ fn foam_and_bubbles_take_the_fluid_velocity_of_eq_23() {
         for (x, _, _) in &starts {
             sys.insert(*x, Vector3::zeros(), 1.0);
         }
-        let stats = sys.step(&fluid, dt);
+        let stats = sys.step(&fluid, dt).unwrap();
         assert_eq!(stats.emitted, 0, "{name}: a smooth slow flow emits nothing");
         let p = sys.particles();
         assert_eq!(p.len(), starts.len());
@@ -198,8 +198,8 @@ fn without_coupling_everything_is_spray_on_the_ballistic_parabola() {
     uncoupled.insert(x0, Vector3::zeros(), 3.0);
     let dt = 1e-3_f32;
     for n in 1..=50 {
-        coupled.step(&fluid, dt);
-        uncoupled.step(&fluid, dt);
+        coupled.step(&fluid, dt).unwrap();
+        uncoupled.step(&fluid, dt).unwrap();
         let t = n as f32 * dt;
         assert_eq!(uncoupled.particles().kinds()[0], Kind::Spray);
         assert_eq!(coupled.particles().kinds()[0], Kind::Bubble);
@@ -270,6 +270,44 @@ fn the_wave_crest_potential_measures_curvature_along_the_motion() {
     assert!(flat < 1e-3 * mean / (18.0 * r), "flat κ̃ {flat}");
 }
 
+/// An engine that fills a `FluidState` itself gets an error naming the part that does not
+/// fit, where a mismatch once indexed out of bounds or gave wrong neighbours silently; a
+/// particle inserted at NaN is deleted rather than kept forever.
+#[test]
+fn a_fluid_state_that_does_not_fit_is_an_error_naming_its_field() {
+    let pool = pool();
+    let good = pool.state(G);
+    let mut sys = DiffuseSystem::new(DiffuseConfig::default()).unwrap();
+    let short = &good.velocities[..good.len() - 1];
+    let field = |sys: &mut DiffuseSystem, f: &FluidState, dt: f32| {
+        sys.step(f, dt).expect_err("refused").field
+    };
+    let bad = FluidState {
+        velocities: short,
+        ..good
+    };
+    assert_eq!(field(&mut sys, &bad, 1e-3), "velocities");
+    let few = [1000.0_f32; 3];
+    let bad = FluidState {
+        densities: Some(&few),
+        ..good
+    };
+    assert_eq!(field(&mut sys, &bad, 1e-3), "densities");
+    let mut coarse = sph_core::Grid::new(2.0 * good.kernel.support_radius());
+    coarse.build(good.positions);
+    let bad = FluidState {
+        grid: &coarse,
+        ..good
+    };
+    assert_eq!(field(&mut sys, &bad, 1e-3), "grid");
+    for dt in [0.0, -1e-3, f32::NAN] {
+        assert_eq!(field(&mut sys, &good, dt), "dt");
+    }
+    sys.insert(Vector3::new(f32::NAN, 0.0, 0.0), Vector3::zeros(), 1.0);
+    let s = sys.step(&good, 1e-3).unwrap();
+    assert_eq!((s.removed.left_domain, sys.particles().len()), (1, 0));
+}
+
 fn dam_break(r: f32) -> World {
     let mut config = Config::new(r, Aabb::new([0.0; 3], [0.8, 0.4, 0.1]));
     config.fluid.push(Aabb::new([0.0; 3], [0.2, 0.3, 0.1]));
@@ -301,7 +339,7 @@ fn a_pool_at_rest_emits_nothing() {
     for _ in 0..300 {
         let dt = world.step().unwrap().dt;
         for s in &mut systems {
-            let stats = s.step(&FluidState::of_world(&world), dt);
+            let stats = s.step(&FluidState::of_world(&world), dt).unwrap();
             assert_eq!(stats.emitted, 0);
         }
     }
@@ -322,7 +360,7 @@ fn the_live_count_never_exceeds_the_cap() {
     let mut capped = 0;
     for _ in 0..800 {
         let dt = world.step().unwrap().dt;
-        let s = sys.step(&FluidState::of_world(&world), dt);
+        let s = sys.step(&FluidState::of_world(&world), dt).unwrap();
         capped += s.capped;
         assert!(sys.particles().len() <= cap);
     }
@@ -466,7 +504,7 @@ fn dam_break_emission_concentrates_at_the_impact() {
                 column[1] += 1.0;
             }
         }
-        sys.step(&fluid, dt);
+        sys.step(&fluid, dt).unwrap();
     }
     let per = |r: [f64; 2]| r[0] / r[1].max(1.0);
     println!(
@@ -513,6 +551,7 @@ fn diffuse_particles_never_end_up_inside_a_body() {
         let dt = world.step().unwrap().dt;
         hits += sys
             .step(&FluidState::of_world(&world), dt)
+            .unwrap()
             .removed
             .hit_boundary;
         for x in sys.particles().positions() {
@@ -540,7 +579,7 @@ fn run_with_threads(threads: usize) -> (Vec<u32>, u64) {
         let mut emitted = 0;
         for _ in 0..500 {
             let dt = world.step().unwrap().dt;
-            emitted += sys.step(&FluidState::of_world(&world), dt).emitted;
+            emitted += sys.step(&FluidState::of_world(&world), dt).unwrap().emitted;
         }
         let p = sys.particles();
         let bits = p
