@@ -38,6 +38,14 @@ pub enum RecordError {
         /// The cause (in the message, not a separate source, so that it is printed once).
         cause: mcap::McapError,
     },
+    /// A frame that cannot be recorded as given: nothing of it is written.
+    #[error("frame {frame}: {reason}")]
+    Frame {
+        /// The frame's number (`FrameStats::frame`).
+        frame: u64,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// The background writer stopped (after an error, reported by `finish`).
     #[error("the recording thread has stopped")]
     Stopped,
@@ -128,6 +136,8 @@ pub struct Recorder {
     options: RecordOptions,
     sequence: u32,
     frames: u64,
+    /// The number of the last frame written.
+    last_frame: Option<u64>,
     fluid_points: u64,
     write_time: Duration,
     buf: Vec<u8>,
@@ -196,6 +206,7 @@ impl Recorder {
             options,
             sequence: 0,
             frames: 0,
+            last_frame: None,
             fluid_points: 0,
             write_time: Duration::ZERO,
             buf: Vec::new(),
@@ -222,8 +233,13 @@ impl Recorder {
     }
 
     /// Writes one frame — `/fluid`, `/diffuse` (if present), `/bodies`, then `/stats` — and
-    /// closes the chunk, so the frame survives the process being killed.
+    /// closes the chunk, so the frame survives the process being killed. Refuses, writing
+    /// nothing of it, a frame whose columns differ in length or whose number
+    /// (`FrameStats::frame`) does not follow the last one's, which the reader would take for
+    /// a lost frame.
     pub fn write_frame(&mut self, frame: &Frame) -> Result<(), RecordError> {
+        check_frame(frame, self.last_frame)?;
+        self.last_frame = Some(frame.stats.frame);
         let start = Instant::now();
         let t = frame.time_ns;
         if let Some(f) = &frame.fluid {
@@ -360,4 +376,48 @@ impl BackgroundRecorder {
             Err(panic) => std::panic::resume_unwind(panic),
         }
     }
+}
+
+/// [`Recorder::write_frame`]'s checks: every column as long as the positions, and frame
+/// numbers that follow one another.
+fn check_frame(frame: &Frame, last: Option<u64>) -> Result<(), RecordError> {
+    let number = frame.stats.frame;
+    let refuse = |reason: String| {
+        Err(RecordError::Frame {
+            frame: number,
+            reason,
+        })
+    };
+    if let Some(last) = last
+        && number != last + 1
+    {
+        return refuse(format!(
+            "follows frame {last}: frames are numbered 0, 1, 2, … in FrameStats::frame"
+        ));
+    }
+    if let Some(f) = &frame.fluid {
+        let n = f.positions.len();
+        for (name, len) in [
+            ("velocities", f.velocities.as_ref().map(Vec::len)),
+            ("densities", f.densities.as_ref().map(Vec::len)),
+            ("pressures", f.pressures.as_ref().map(Vec::len)),
+        ] {
+            if let Some(len) = len.filter(|&len| len != n) {
+                return refuse(format!("fluid {name}: {len} for {n} positions"));
+            }
+        }
+    }
+    if let Some(d) = &frame.diffuse {
+        let n = d.positions.len();
+        for (name, len) in [
+            ("velocities", d.velocities.len()),
+            ("lifetimes", d.lifetimes.len()),
+            ("kinds", d.kinds.len()),
+        ] {
+            if len != n {
+                return refuse(format!("diffuse {name}: {len} for {n} positions"));
+            }
+        }
+    }
+    Ok(())
 }

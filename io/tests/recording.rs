@@ -334,3 +334,46 @@ fn repair_makes_a_truncated_file_whole() {
     assert!(repair(&empty, &out).is_err());
     assert!(!out.exists());
 }
+
+/// A frame the reader could not read back is refused by the writer, and nothing of it is
+/// written: columns of different lengths (it once panicked slicing them) and frame numbers
+/// that do not follow one another (read back as a lost frame).
+#[test]
+fn frames_that_cannot_be_read_back_are_refused() {
+    let path = temp("refused.mcap");
+    let mut rec = Recorder::create(&path, &scene(), RecordOptions::default()).unwrap();
+    let fluid = |n: usize, v: usize| FluidFrame {
+        positions: vec![[0.0; 3]; n],
+        velocities: Some(vec![[0.0; 3]; v]),
+        densities: None,
+        pressures: None,
+    };
+    let frame = |k: u64, fluid: FluidFrame| Frame {
+        time_ns: k * 1000,
+        fluid: Some(fluid),
+        stats: FrameStats {
+            frame: k,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    rec.write_frame(&frame(0, fluid(3, 3))).unwrap();
+    let e = rec.write_frame(&frame(1, fluid(3, 2))).unwrap_err();
+    assert!(e.to_string().contains("fluid velocities: 2 for 3"), "{e}");
+    let mut d = frame(1, fluid(3, 3));
+    d.diffuse = Some(DiffuseFrame {
+        positions: vec![[0.0; 3]; 2],
+        velocities: vec![[0.0; 3]; 2],
+        lifetimes: vec![1.0],
+        kinds: vec![DiffuseKind::Foam; 2],
+    });
+    let e = rec.write_frame(&d).unwrap_err();
+    assert!(e.to_string().contains("diffuse lifetimes: 1 for 2"), "{e}");
+    let e = rec.write_frame(&frame(2, fluid(3, 3))).unwrap_err();
+    assert!(e.to_string().contains("follows frame 0"), "{e}");
+    rec.write_frame(&frame(1, fluid(3, 3))).unwrap();
+    rec.finish().unwrap();
+    let back = Recording::open(&path).unwrap().read_all();
+    assert!(back.error.is_none(), "{:?}", back.error);
+    assert_eq!(back.frames.len(), 2);
+}
