@@ -360,22 +360,22 @@ impl Report {
     pub fn print_table(&self) {
         let ms = |d: Duration| d.as_secs_f64() * 1e3;
         let total = ms(self.phase_ms.total()).max(1e-12);
-        println!(
+        say!(
             "reference dam break (4 × 3 × 1.5 m tank, {})",
             solver_name(self.solver).to_uppercase()
         );
-        println!("  fluid particles        {:>12}", self.fluid_particles);
-        println!("  boundary particles     {:>12}", self.boundary_particles);
-        println!("  threads                {:>12}", self.threads);
-        println!("  steps                  {:>12}", self.steps);
-        println!("  ms per step (median)   {:>12.2}", self.ms_per_step_median);
-        println!(
+        say!("  fluid particles        {:>12}", self.fluid_particles);
+        say!("  boundary particles     {:>12}", self.boundary_particles);
+        say!("  threads                {:>12}", self.threads);
+        say!("  steps                  {:>12}", self.steps);
+        say!("  ms per step (median)   {:>12.2}", self.ms_per_step_median);
+        say!(
             "  particle-steps per s   {:>12.3e}",
             self.particle_steps_per_s
         );
-        println!("  mean dt (s)            {:>12.3e}", self.dt_mean);
+        say!("  mean dt (s)            {:>12.3e}", self.dt_mean);
         if let Solver::Dfsph(_) = self.solver {
-            println!(
+            say!(
                 "  CG updates per step    {:>12}",
                 format!(
                     "{:.1} + {:.1}",
@@ -383,16 +383,16 @@ impl Report {
                 )
             );
         }
-        println!("  simulated time (s)     {:>12.4}", self.simulated_s);
-        println!("  wall time (s)          {:>12.2}", self.wall_s);
-        println!("  phase split (mean ms per step):");
+        say!("  simulated time (s)     {:>12.4}", self.simulated_s);
+        say!("  wall time (s)          {:>12.2}", self.wall_s);
+        say!("  phase split (mean ms per step):");
         for (name, d) in [
             ("neighbours", self.phase_ms.neighbours),
             ("density", self.phase_ms.density),
             ("forces", self.phase_ms.forces),
             ("integration", self.phase_ms.integration),
         ] {
-            println!(
+            say!(
                 "    {name:<20} {:>8.2}  ({:>4.1}%)",
                 ms(d),
                 100.0 * ms(d) / total
@@ -402,50 +402,52 @@ impl Report {
             self.bytes_per_fluid_particle,
             self.simulation_bytes_per_fluid_particle,
         ) {
-            (Some(b), Some(s)) => println!(
+            (Some(b), Some(s)) => say!(
                 "  peak bytes per fluid particle {b:>7.0}  ({s:.0} above the process's footprint \
                  before the world was built)"
             ),
-            _ => println!("  peak bytes per fluid particle  unavailable (no /proc)"),
+            _ => say!("  peak bytes per fluid particle  unavailable (no /proc)"),
         }
         if let Some(d) = &self.diffuse {
-            println!(
+            say!(
                 "  diffuse pass after the impact ({:.0} s to get there):",
                 d.warmup_s
             );
-            println!("    live diffuse particles {:>9.0}", d.diffuse_particles);
-            println!("    fluid step (median)    {:>9.2} ms", d.fluid_ms_per_step);
-            println!(
+            say!("    live diffuse particles {:>9.0}", d.diffuse_particles);
+            say!("    fluid step (median)    {:>9.2} ms", d.fluid_ms_per_step);
+            say!(
                 "    one-way diffuse pass   {:>9.2} ms  ({:.1}% of the fluid step)",
                 d.diffuse_ms_per_step,
                 100.0 * d.diffuse_ms_per_step / d.fluid_ms_per_step
             );
-            println!(
+            say!(
                 "      generation / advection {:.2} / {:.2} ms",
-                d.generation_ms_per_step, d.advection_ms_per_step
+                d.generation_ms_per_step,
+                d.advection_ms_per_step
             );
-            println!(
+            say!(
                 "    two-way cross search   {:>9.2} ms  ({:.1}× the one-way pass)",
                 d.two_way_ms_per_step,
                 d.two_way_ms_per_step / d.diffuse_ms_per_step
             );
         }
         if let Some(r) = &self.recording {
-            println!("  recording at 30 frames/s ({} frames):", r.frames);
-            println!(
+            say!("  recording at 30 frames/s ({} frames):", r.frames);
+            say!(
                 "    wall without / with    {:.2} s / {:.2} s",
-                r.wall_s_without, r.wall_s_with
+                r.wall_s_without,
+                r.wall_s_with
             );
-            println!("    overhead, measured     {:>7.1}%", r.overhead_percent());
-            println!(
+            say!("    overhead, measured     {:>7.1}%", r.overhead_percent());
+            say!(
                 "    overhead, upper bound  {:>7.2}%  (all time spent recording, either thread)",
                 r.bound_percent()
             );
-            println!(
+            say!(
                 "    bytes per fluid point  {:>7.2} per frame",
                 r.bytes_per_fluid_point
             );
-            println!(
+            say!(
                 "    writer thread          {:>7.1} ms per frame",
                 r.write_ms_per_frame
             );

@@ -66,14 +66,14 @@ pub fn info(path: &Path, json: bool) -> Result<()> {
             "bodies": body_names,
             "error": all.error.as_ref().map(|e| e.to_string()),
         });
-        println!("{v}");
+        say!("{v}");
     } else {
-        println!("{}", path.display());
+        say!("{}", path.display());
         match &scene {
-            Some(s) => println!("  scene            {} (sph {})", s.name, s.program_version),
-            None => println!("  scene            (no scene record)"),
+            Some(s) => say!("  scene            {} (sph {})", s.name, s.program_version),
+            None => say!("  scene            (no scene record)"),
         }
-        println!(
+        say!(
             "  state            {}",
             if complete {
                 "complete"
@@ -81,23 +81,29 @@ pub fn info(path: &Path, json: bool) -> Result<()> {
                 "not closed (no summary): run `sph repair`"
             }
         );
-        println!("  frames           {}", all.frames);
-        println!("  duration         {duration:.4} s");
+        say!("  frames           {}", all.frames);
+        say!("  duration         {duration:.4} s");
         if let Some(n) = fluid.1 {
-            println!("  fluid particles  {n}");
+            say!("  fluid particles  {n}");
         }
-        println!(
+        say!(
             "  channels         /fluid {} · /diffuse {} · /bodies {} · /stats {} messages",
-            fluid.0, diffuse, bodies, all.frames
+            fluid.0,
+            diffuse,
+            bodies,
+            all.frames
         );
         if !body_names.is_empty() {
-            println!("  bodies           {}", body_names.join(", "));
+            say!("  bodies           {}", body_names.join(", "));
         }
         if let Some(f) = last {
             let d = f.stats.diffuse;
-            println!(
+            say!(
                 "  last frame       t = {:.4} s, diffuse spray {} foam {} bubble {}",
-                f.stats.time, d.spray, d.foam, d.bubble
+                f.stats.time,
+                d.spray,
+                d.foam,
+                d.bubble
             );
         }
     }
@@ -117,9 +123,9 @@ pub fn info(path: &Path, json: bool) -> Result<()> {
 pub fn repair_file(source: &Path, dest: &Path) -> Result<()> {
     let report =
         repair(source, dest).with_context(|| format!("cannot repair {}", source.display()))?;
-    println!("{}: {} frames recovered", dest.display(), report.frames);
+    say!("{}: {} frames recovered", dest.display(), report.frames);
     if let Some(e) = report.dropped {
-        println!("  dropped what followed: {e}");
+        say!("  dropped what followed: {e}");
     }
     Ok(())
 }

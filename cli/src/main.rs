@@ -1,5 +1,14 @@
 //! `sph`: runs scenes to MCAP recordings, inspects and repairs recordings, and benchmarks.
 
+/// `println!` that does not panic when standard output is closed (`sph run … | head`): the
+/// lines are dropped and the command goes on to finish its work.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($t)*);
+    }};
+}
+
 mod bench;
 mod checkpoint;
 mod frames;
@@ -339,8 +348,8 @@ fn paper_resolution(s: &str) -> Result<bool> {
 
 fn dispatch(cli: Cli) -> Result<ExitCode> {
     if let Some(n) = cli.threads {
-        if n == 0 {
-            bail!("--threads must be at least 1");
+        if n == 0 || n > 1024 {
+            bail!("--threads must be between 1 and 1024, got {n}");
         }
         rayon::ThreadPoolBuilder::new()
             .num_threads(n)
@@ -393,7 +402,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             match preset {
                 None => {
                     for p in presets::PRESETS {
-                        println!("{:<20} {}", p.name, p.about);
+                        say!("{:<20} {}", p.name, p.about);
                     }
                 }
                 Some(name) => {
@@ -422,7 +431,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
         }
         Command::Plot { files, out } => {
             for p in plot::plot(&files, &out)? {
-                println!("{}.{{svg,png}}", p.display());
+                say!("{}.{{svg,png}}", p.display());
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -442,7 +451,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             for (name, rule, no_coupling, two_way) in runs {
                 let path = out.join(format!("{name}.mcap"));
                 if !quiet {
-                    println!("== {name}");
+                    say!("== {name}");
                 }
                 let outcome = run::run(run::RunOptions {
                     scene: Some(scene.clone()),
@@ -472,7 +481,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                 files.push(path);
             }
             for p in plot::plot(&files, &out.join("plots"))? {
-                println!("{}.{{svg,png}}", p.display());
+                say!("{}.{{svg,png}}", p.display());
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -512,7 +521,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                 diffuse,
             })?;
             if json {
-                println!("{}", report.to_json());
+                say!("{}", report.to_json());
             } else {
                 report.print_table();
             }

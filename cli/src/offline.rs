@@ -206,7 +206,7 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
             std::fs::rename(&tmp, output)
                 .with_context(|| format!("cannot write {}", output.display()))?;
             let c = system.counts();
-            println!(
+            say!(
                 "{}: {frames} frames, diffuse re-run in {:.1} s; live at the end: spray {} foam {} \
                  bubble {}",
                 output.display(),

@@ -290,7 +290,7 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
     let interactive = !opts.quiet && std::io::stderr().is_terminal();
     if !opts.quiet {
         let bodies = sim.coupling.bodies().len();
-        println!(
+        say!(
             "{}: {} fluid, {} boundary particles, {bodies} bodies, c = {:.1} m/s, {frames} \
              frames at {:.4} s → {}",
             resolved.name,
@@ -408,13 +408,16 @@ pub fn run(opts: RunOptions) -> Result<Outcome> {
     if !opts.quiet {
         print_summary(&sim, &out, &summary, wall, steps_done, resolved.fields);
     }
+    // The checkpoint first: a report that cannot be written must not cost the run its resume.
+    if let Outcome::Interrupted = outcome {
+        // The state is mid-frame: the resumed run finishes that frame.
+        save_checkpoint(&settings, &sim, last, &steps, handoff)?;
+    }
     if let Some(path) = &opts.report {
         write_report(path, &out, &summary, &report)?;
     }
     match outcome {
         Outcome::Interrupted => {
-            // The state is mid-frame: the resumed run finishes that frame.
-            save_checkpoint(&settings, &sim, last, &steps, handoff)?;
             eprintln!(
                 "interrupted at t = {:.4} s: {} frames recorded, {} is complete; \
                  `sph run --resume {}` continues",
@@ -465,8 +468,10 @@ fn check_outputs(opts: &RunOptions, settings: &Settings, out: &Path) -> Result<(
             .map(PathBuf::from)
             .filter(|p| p.is_file())
     });
+    let partial = partial_path(out);
     let mut named: Vec<(&str, &Path)> = vec![
         ("--out (or the scene's output.path)", out),
+        ("the recording's scratch file for --resume", &partial),
         ("--checkpoint", &settings.checkpoint),
     ];
     if let Some(report) = &opts.report {
@@ -518,6 +523,8 @@ fn resume_recording(
     report: &mut Vec<serde_json::Value>,
 ) -> Result<Recorder> {
     if partial.exists() {
+        // An earlier resumed run's frames, or a file of the user's: only the first is used.
+        sph_io::files::check_recording_replaceable(partial).map_err(anyhow::Error::msg)?;
         if intact_frames(partial) > intact_frames(out) {
             sph_io::repair(partial, out)
                 .with_context(|| format!("cannot recover {}", partial.display()))?;
@@ -526,6 +533,13 @@ fn resume_recording(
     }
     let source = Recording::open(out)
         .with_context(|| format!("cannot continue the recording {}", out.display()))?;
+    if source.scene().is_none_or(|s| s.config != meta.config) {
+        bail!(
+            "{} is not the recording of the checkpoint's run (its scene differs): it is left \
+             as it is",
+            out.display()
+        );
+    }
     let mut recorder = Recorder::create(partial, meta, options)?;
     let mut copied = 0;
     for frame in source.frames().take((k + 1) as usize) {
@@ -654,7 +668,7 @@ fn print_summary(
 ) {
     let frames = s.frames.saturating_sub(1).max(1);
     let diffuse = sim.diffuse.as_ref().map(|d| d.counts());
-    println!(
+    say!(
         "done: {steps} steps in {wall:.1} s wall, {:.2} s per frame; {} fluid particles, {} \
          diffuse (spray/foam/bubble {}), {} bodies",
         wall / frames as f64,
@@ -666,7 +680,7 @@ fn print_summary(
         )),
         sim.coupling.bodies().len(),
     );
-    println!(
+    say!(
         "recording: {} frames, {:.1} MB, {:.2} bytes per fluid point per frame ({} before \
          compression), {:.1} ms writing per frame on its own thread → {}",
         s.frames,

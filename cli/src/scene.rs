@@ -143,8 +143,9 @@ pub struct Body {
     pub density: Option<f32>,
 }
 
-/// Vectors of exactly three numbers: serde's arrays take the first three of a longer list
-/// and drop the rest, so `gravity = [0, -9.81, 0, 42]` ran without a word.
+/// Vectors of exactly three numbers (and pairs of exactly two): serde's arrays take the first
+/// three of a longer list and drop the rest, so `gravity = [0, -9.81, 0, 42]` ran without a
+/// word.
 mod three {
     use serde::de::{Deserialize, Deserializer, Error};
 
@@ -152,6 +153,15 @@ mod three {
         let n = v.len();
         v.try_into()
             .map_err(|_| E::invalid_length(n, &"a vector of three numbers"))
+    }
+
+    /// A pair `[min, max]` of exactly two numbers (the `[diffuse]` ranges).
+    pub fn pair<'de, D: Deserializer<'de>>(d: D) -> Result<Option<[f32; 2]>, D::Error> {
+        let v: Vec<f32> = Vec::deserialize(d)?;
+        let n = v.len();
+        v.try_into()
+            .map(Some)
+            .map_err(|_| D::Error::invalid_length(n, &"a pair of numbers"))
     }
 
     pub fn exact<'de, D: Deserializer<'de>>(d: D) -> Result<[f32; 3], D::Error> {
@@ -192,17 +202,33 @@ pub struct KindSpec {
 pub struct Diffuse {
     #[serde(default = "defaults::rule")]
     pub rule: Rule,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "three::pair"
+    )]
     pub velocity_difference: Option<[f32; 2]>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "three::pair"
+    )]
     pub kinetic_energy: Option<[f32; 2]>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "three::pair"
+    )]
     pub wave_crest: Option<[f32; 2]>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub k_max: Option<f32>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cap: Option<usize>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "three::pair"
+    )]
     pub emission_range: Option<[f32; 2]>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lifetime: Option<f32>,

@@ -23,7 +23,10 @@ use std::time::Duration;
 /// neighbour lists); `sph run dam-break-sphere --particle-radius 0.25 --duration 0.0001
 /// --fields position --diffuse-rule none`, 1.48·10⁶ fluid particles, peaks at 134 bytes a
 /// fluid particle, and with the diffuse pass and every field at `--particle-radius 0.2`
-/// at 188 and 750. A wall particle 20 bytes (position, volume and grid slot); each diffuse
+/// at 188 and 750. A wall particle 42 bytes: a domain of 60³ and 100³ m at r = 0.05 with a
+/// 125-particle fluid (2.17·10⁶ and 6.02·10⁶ wall particles) peaked at 98.0 and 270.3 MB
+/// (`/usr/bin/time`), 42.6 and 43.9 bytes a wall particle above the process's 5.6 MB
+/// (position, volume, grid and the sampling's and sort's copies at the peak); each diffuse
 /// particle the cap allows 42 bytes (its 30 bytes of columns and the sort's copy of one). A
 /// body's boundary particles 48 bytes (a moving one keeps its local and world positions,
 /// velocity, volume and grid slot), counted from the surface of the body's bounding box at
@@ -40,7 +43,7 @@ struct MemoryNeed {
 impl MemoryNeed {
     const WCSPH_FLUID: f64 = 130.0;
     const DFSPH_FLUID: f64 = 650.0;
-    const WALL: f64 = 20.0;
+    const WALL: f64 = 42.0;
     const DIFFUSE: f64 = 42.0;
     const BODY: f64 = 48.0;
 

@@ -336,7 +336,27 @@ fn outputs_never_replace_inputs_or_files_of_another_kind() {
             ],
             "does not exist",
         ),
+        // Spelled another way before either exists; the resumed run's own scratch file.
+        (
+            vec![
+                "--out".into(),
+                p("h.mcap"),
+                "--checkpoint".into(),
+                p("sub/../h.mcap"),
+            ],
+            "same file",
+        ),
+        (
+            vec![
+                "--out".into(),
+                p("i.mcap"),
+                "--checkpoint".into(),
+                p("i.mcap.partial"),
+            ],
+            "scratch",
+        ),
     ];
+    std::fs::create_dir_all(dir.join("sub")).unwrap();
     for (args, named) in cases {
         let o = sph()
             .args(["run", &s, "--quiet"])
@@ -348,7 +368,9 @@ fn outputs_never_replace_inputs_or_files_of_another_kind() {
         assert!(err.contains(named), "{args:?}: {err}");
     }
     assert_eq!(std::fs::read_to_string(&scene).unwrap(), text);
-    for name in ["a.mcap", "b.mcap", "c.mcap", "d.mcap", "e.mcap"] {
+    for name in [
+        "a.mcap", "b.mcap", "c.mcap", "d.mcap", "e.mcap", "h.mcap", "i.mcap",
+    ] {
         assert!(!dir.join(name).exists(), "{name} was written");
     }
     // A file of another kind at the checkpoint's path stops the run before it starts; an

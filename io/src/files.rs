@@ -22,12 +22,32 @@ pub fn scratch_path(dest: &Path) -> PathBuf {
     path
 }
 
-/// Whether `a` and `b` name the same file: the same file on disk when both exist, the same
-/// absolute path otherwise.
+/// Whether `a` and `b` name the same file: the same file on disk when both exist (hard links
+/// included), otherwise the same path once the folder that holds each is resolved (`..` and
+/// symbolic links), so `sub/../a.mcap` and `a.mcap` are one file before either exists.
 pub fn same_file(a: &Path, b: &Path) -> bool {
-    match (a.canonicalize(), b.canonicalize()) {
-        (Ok(x), Ok(y)) => x == y,
-        _ => std::path::absolute(a).ok() == std::path::absolute(b).ok(),
+    #[cfg(unix)]
+    if let (Ok(x), Ok(y)) = (std::fs::metadata(a), std::fs::metadata(b)) {
+        use std::os::unix::fs::MetadataExt;
+        return (x.dev(), x.ino()) == (y.dev(), y.ino());
+    }
+    resolved(a) == resolved(b)
+}
+
+/// `path` with its folder resolved: the file itself if it exists, else its canonical folder
+/// joined with its name, else the absolute path as written.
+fn resolved(path: &Path) -> Option<PathBuf> {
+    if let Ok(p) = path.canonicalize() {
+        return Some(p);
+    }
+    let name = path.file_name()?;
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    match parent.canonicalize() {
+        Ok(dir) => Some(dir.join(name)),
+        Err(_) => std::path::absolute(path).ok(),
     }
 }
 
@@ -112,6 +132,15 @@ mod tests {
         assert!(next != tmp && !next.exists());
         assert!(same_file(&rec, &dir.join(".").join("r.mcap")));
         assert!(!same_file(&rec, &scene));
+        // Not yet written, spelled through `..`; and a hard link.
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        assert!(same_file(
+            &dir.join("new.mcap"),
+            &dir.join("sub/../new.mcap")
+        ));
+        assert!(!same_file(&dir.join("new.mcap"), &dir.join("sub/new.mcap")));
+        std::fs::hard_link(&scene, dir.join("link.toml")).unwrap();
+        assert!(same_file(&scene, &dir.join("link.toml")));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

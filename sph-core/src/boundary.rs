@@ -418,9 +418,19 @@ pub fn rest_distance(kernel: &CubicSpline, d: f32) -> f32 {
 /// on one of the six faces is kept once. No gap on the surface is wider than `spacing`.
 ///
 /// # Panics
-/// If the surface holds more points than memory can address ([`box_surface_count`] tells
-/// beforehand).
+/// If `spacing` is not positive and finite, or the surface holds more than
+/// [`crate::MAX_PARTICLES`] points ([`box_surface_count`] tells beforehand): a spacing of 0
+/// once allocated until the process was killed.
 pub fn sample_box_surface(min: [f32; 3], max: [f32; 3], spacing: f32) -> Vec<Vector3<f32>> {
+    assert!(
+        spacing.is_finite() && spacing > 0.0,
+        "sample_box_surface: spacing {spacing} is not positive and finite"
+    );
+    let count = box_surface_count(min, max, spacing);
+    assert!(
+        count <= crate::MAX_PARTICLES as f64,
+        "sample_box_surface: {count:.3e} points, more than MAX_PARTICLES"
+    );
     let n = surface_lattice(min, max, spacing).map(|n| n as usize);
     let step: [f32; 3] = std::array::from_fn(|a| (max[a] - min[a]) / n[a] as f32);
     let mut points = Vec::new();

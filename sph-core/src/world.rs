@@ -132,8 +132,20 @@ fn block_lattice(min: [f32; 3], max: [f32; 3], particle_radius: f32) -> [f64; 3]
 /// inside each face: `⌊L/2r⌋` particles along an edge of length `L`.
 ///
 /// # Panics
-/// If the block holds more particles than memory can address.
+/// If `particle_radius` is not positive and finite, or the block holds more than
+/// [`MAX_PARTICLES`] particles ([`World::planned_particles`] counts them beforehand).
 pub fn sample_block(min: [f32; 3], max: [f32; 3], particle_radius: f32) -> Vec<Vector3<f32>> {
+    assert!(
+        particle_radius.is_finite() && particle_radius > 0.0,
+        "sample_block: particle radius {particle_radius} is not positive and finite"
+    );
+    let count = block_lattice(min, max, particle_radius)
+        .iter()
+        .product::<f64>();
+    assert!(
+        count <= MAX_PARTICLES as f64,
+        "sample_block: {count:.3e} particles, more than MAX_PARTICLES"
+    );
     let d = 2.0 * particle_radius;
     let n = block_lattice(min, max, particle_radius).map(|n| n as usize);
     let mut points = Vec::with_capacity(n[0] * n[1] * n[2]);
