@@ -494,6 +494,28 @@ mod tests {
         }
     }
 
+    /// A particle placed with the stream's first three draws.
+    fn placed(
+        s: Stream,
+        x0: &Vector3<f32>,
+        v: &Vector3<f32>,
+        dt: f32,
+        r: f32,
+        range: [f32; 2],
+    ) -> (Vector3<f32>, Vector3<f32>) {
+        place(
+            x0,
+            v,
+            dt,
+            r,
+            range,
+            s.uniform(0),
+            s.uniform(1),
+            s.uniform(2),
+        )
+        .unwrap()
+    }
+
     #[test]
     fn emitted_particles_lie_in_the_cylinder() {
         let x0 = Vector3::new(1.0, 2.0, 3.0);
@@ -503,18 +525,7 @@ mod tests {
         let height = range[0] * v.norm() * dt;
         let radius = range[1] * r;
         for i in 0..2000 {
-            let s = Stream::new(9, i, 1);
-            let (x, vd) = place(
-                &x0,
-                &v,
-                dt,
-                r,
-                range,
-                s.uniform(0),
-                s.uniform(1),
-                s.uniform(2),
-            )
-            .unwrap();
+            let (x, vd) = placed(Stream::new(9, i, 1), &x0, &v, dt, r, range);
             let d = x - x0;
             let along = d.dot(&axis);
             let across = (d - axis * along).norm();
@@ -540,18 +551,7 @@ mod tests {
         let (mut h_sum, mut r_sum, mut h_max, mut r_max) = (0.0_f64, 0.0_f64, 0.0_f32, 0.0_f32);
         let (mut cos_sum, mut sin_sum) = (0.0_f64, 0.0_f64);
         for i in 0..n {
-            let s = Stream::new(5, i, 2);
-            let (x, _) = place(
-                &x0,
-                &v,
-                dt,
-                r,
-                range,
-                s.uniform(0),
-                s.uniform(1),
-                s.uniform(2),
-            )
-            .unwrap();
+            let (x, _) = placed(Stream::new(5, i, 2), &x0, &v, dt, r, range);
             let d = x - x0;
             let along = d.dot(&axis) / height;
             let radial = d - axis * d.dot(&axis);
