@@ -377,3 +377,39 @@ fn frames_that_cannot_be_read_back_are_refused() {
     assert!(back.error.is_none(), "{:?}", back.error);
     assert_eq!(back.frames.len(), 2);
 }
+
+/// `/stats` reads back bit for bit, so that a recording copied by `--resume` or `repair` keeps
+/// its statistics exactly (a JSON parser that is not correctly rounded moved some by an ulp).
+#[test]
+fn statistics_read_back_bit_for_bit() {
+    let path = temp("stats-bits.mcap");
+    let mut rec = Recorder::create(&path, &scene(), RecordOptions::default()).unwrap();
+    let values: Vec<f64> = (1..200)
+        .map(|k| 0.7 * k as f64 / 3.0 + 1e-17 * k as f64)
+        .collect();
+    for (k, &v) in values.iter().enumerate() {
+        rec.write_frame(&Frame {
+            time_ns: k as u64,
+            stats: FrameStats {
+                frame: k as u64,
+                time: v,
+                max_density_error: v / 7.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        })
+        .unwrap();
+    }
+    rec.finish().unwrap();
+    let back = Recording::open(&path).unwrap().read_all();
+    for (f, &v) in back.frames.iter().zip(&values) {
+        assert_eq!(
+            f.stats.time.to_bits(),
+            v.to_bits(),
+            "{} against {v}",
+            f.stats.time
+        );
+        assert_eq!(f.stats.max_density_error.to_bits(), (v / 7.0).to_bits());
+    }
+    assert_eq!(back.frames.len(), values.len());
+}
