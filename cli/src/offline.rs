@@ -120,6 +120,9 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
     let mut body_points: HashMap<String, Vec<Vector3<f32>>> = HashMap::new();
     let mut system = DiffuseSystem::new(config)?;
     let tmp = sph_io::files::scratch_path(output);
+    // Ctrl-C or SIGTERM stops between frames, removing the scratch file and leaving the
+    // output as it was.
+    let stop = crate::run::stop_flag()?;
     let start = Instant::now();
     let result = (|| -> Result<u64> {
         let mut out = Recorder::create(&tmp, &new_scene, RecordOptions::default())?;
@@ -129,6 +132,9 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
         let mut previous: Option<f64> = None;
         let mut frames = 0;
         for frame in recording.frames() {
+            if stop.load(std::sync::atomic::Ordering::SeqCst) {
+                bail!("interrupted: {} is left as it was", output.display());
+            }
             let mut f = frame.with_context(|| format!("reading {}", input.display()))?;
             let fluid = f.fluid.as_ref().context("a frame has no /fluid message")?;
             let Some(velocities) = &fluid.velocities else {

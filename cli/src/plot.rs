@@ -287,10 +287,12 @@ pub fn read_stats(path: &Path) -> Result<Stats> {
         }
         Some(label)
     });
+    // The label names the recording's folder of plots: never `.`, `..` or empty.
     let stem = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
+        .filter(|s| !s.is_empty() && s != "." && s != "..")
+        .unwrap_or_else(|| "recording".into());
     Ok(Stats {
         label: stem,
         rule,
@@ -432,7 +434,8 @@ pub fn plot(files: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
         } else {
             out.join(&s.label)
         };
-        std::fs::create_dir_all(&dir)?;
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create {}", dir.display()))?;
         for chart in charts_of(s) {
             chart.write(&dir, &fonts)?;
             written.push(dir.join(&chart.name));

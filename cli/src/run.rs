@@ -46,7 +46,7 @@ pub enum Outcome {
 
 /// Set by SIGINT and SIGTERM: the run stops at the next step, closes its recording and writes
 /// a checkpoint. Installed once per process (`sph compare` runs several scenes).
-fn stop_flag() -> Result<&'static AtomicBool> {
+pub(crate) fn stop_flag() -> Result<&'static AtomicBool> {
     static STOP: AtomicBool = AtomicBool::new(false);
     static INSTALLED: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     INSTALLED

@@ -192,10 +192,20 @@ fn files_that_are_not_recordings_are_named_so() {
     let out = temp("never-diffuse.mcap");
     let folder = temp("a-folder.mcap");
     std::fs::create_dir_all(&folder).unwrap();
+    // A named pipe: opening it would wait for a writer.
+    let fifo = temp("a-pipe.mcap");
+    assert!(
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
     for (file, why) in [
         (&empty, "the file is empty"),
         (&text, "it does not begin with MCAP's magic bytes"),
         (&folder, "it is not a regular file"),
+        (&fifo, "it is not a regular file"),
     ] {
         for args in [
             vec!["info".to_string()],

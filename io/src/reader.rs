@@ -95,13 +95,14 @@ impl Recording {
             path: path.to_path_buf(),
             cause: source,
         };
-        let file = File::open(path).map_err(io_err)?;
-        if !file.metadata().map_err(io_err)?.is_file() {
+        // Before opening: opening a FIFO would wait for a writer.
+        if !std::fs::metadata(path).map_err(io_err)?.is_file() {
             return Err(ReadError::NotMcap {
                 path: path.to_path_buf(),
                 reason: "it is not a regular file",
             });
         }
+        let file = File::open(path).map_err(io_err)?;
         // Safety: the map is read-only; a recording being appended to by another process
         // only grows, and every read below is bounds-checked by the MCAP reader.
         let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io_err)?;
