@@ -198,7 +198,7 @@ pub struct FluidStateError {
 }
 
 impl FluidStateError {
-    fn new(field: &str, reason: String) -> Self {
+    pub(crate) fn new(field: &str, reason: String) -> Self {
         Self {
             field: field.into(),
             reason,

@@ -255,14 +255,14 @@ impl DiffuseSystem {
     ) -> Result<DiffuseStepStats, FluidStateError> {
         check_step(fluid, dt)?;
         if self.rates.len() != fluid.len() {
-            return Err(FluidStateError {
-                field: "positions".into(),
-                reason: format!(
+            return Err(FluidStateError::new(
+                "positions",
+                format!(
                     "{} fluid particles, but the rates were computed for {} (compute_rates first)",
                     fluid.len(),
                     self.rates.len()
                 ),
-            });
+            ));
         }
         let start = Instant::now();
         let rates = std::mem::take(&mut self.rates);
@@ -345,10 +345,10 @@ impl DiffuseSystem {
 fn check_step(fluid: &FluidState, dt: f32) -> Result<(), FluidStateError> {
     fluid.validate()?;
     if !(dt.is_finite() && dt > 0.0) {
-        return Err(FluidStateError {
-            field: "dt".into(),
-            reason: format!("must be positive and finite, got {dt}"),
-        });
+        return Err(FluidStateError::new(
+            "dt",
+            format!("must be positive and finite, got {dt}"),
+        ));
     }
     Ok(())
 }
