@@ -24,8 +24,8 @@ use std::time::Duration;
 /// --fields position --diffuse-rule none`, 1.48·10⁶ fluid particles, peaks at 134 bytes a
 /// fluid particle, and with the diffuse pass and every field at `--particle-radius 0.2`
 /// at 188 and 750. A wall particle 42 bytes: a domain of 60³ and 100³ m at r = 0.05 with a
-/// 125-particle fluid (2.17·10⁶ and 6.02·10⁶ wall particles) peaked at 98.0 and 270.3 MB
-/// (`/usr/bin/time`), 42.6 and 43.9 bytes a wall particle above the process's 5.6 MB
+/// 125-particle fluid (2.17·10⁶ and 6.02·10⁶ wall particles) peaked at 98,012 and 270,288
+/// KiB (`/usr/bin/time`), 43.6 and 45.0 bytes a wall particle above the process's 5.6 MB
 /// (position, volume, grid and the sampling's and sort's copies at the peak); each diffuse
 /// particle the cap allows 42 bytes (its 30 bytes of columns and the sort's copy of one). A
 /// body's boundary particles 48 bytes (a moving one keeps its local and world positions,
