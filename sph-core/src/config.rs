@@ -87,8 +87,27 @@ pub struct Config {
     /// Gravity (m/s²); `y` is up.
     pub gravity: [f32; 3],
     /// Monaghan artificial viscosity `α` between fluid particles (Becker & Teschner 2007,
-    /// eq. 11). Dimensionless; 0 disables it.
+    /// eq. 11). Dimensionless; 0 disables it. It damps approaching pairs only, with a strength
+    /// set by `h` and the speed of sound; for a viscosity given in physical units use
+    /// [`Config::kinematic_viscosity`].
     pub viscosity: f32,
+    /// Newtonian kinematic viscosity `ν` (m²/s) between fluid particles, added to the
+    /// artificial term; default 0. The SPH Laplacian of Monaghan (2005) on every pair, in the
+    /// form of the artificial term, so it conserves linear and angular momentum exactly
+    /// ([`crate::wcsph`] gives the formula and why this form). Water's 10⁻⁶ m²/s is far
+    /// below what SPH resolves at practical spacings; 10⁻³–10⁻¹ give oil- to honey-like
+    /// fluids. The step obeys the explicit term's stability bound `Δt ≤ 0.05·d²/ν`
+    /// ([`crate::VISCOUS_STEP`]), so large values cost steps: at `d` = 1 cm and `ν` = 0.1
+    /// m²/s, 0.05 ms.
+    ///
+    /// How exact it is: against the exact Laplacian of divergence-free fields on a cubic
+    /// lattice it gives 0.70 (shear along an axis) to 1.43 times (shear along a diagonal,
+    /// a Taylor–Green cell) at `h = 4r`, an anisotropy of the kernel's fourth moment at two
+    /// spacings of support that disordered particles average out only in part (0.79–1.01 with
+    /// the lattice jittered by ±0.3 spacings). The README's validation section has the
+    /// measured decay of a Taylor–Green cell.
+    #[serde(default)]
+    pub kinematic_viscosity: f32,
     /// Artificial viscosity `α_b` between fluid and boundary particles (Akinci et al. 2012,
     /// eq. 12): 0 gives free-slip walls, larger values wall friction. The default, 0.5, acts
     /// as a no-slip wall: with it the collapse of a water column follows Martin & Moyce's
@@ -148,6 +167,7 @@ impl Config {
             rest_density: 1000.0,
             gravity: [0.0, -9.81, 0.0],
             viscosity: 0.02,
+            kinematic_viscosity: 0.0,
             boundary_viscosity: 0.5,
             speed_of_sound: None,
             cfl: 0.4,
@@ -218,6 +238,7 @@ impl Config {
         positive("rest_density", self.rest_density)?;
         finite3("gravity", &self.gravity)?;
         non_negative("viscosity", self.viscosity)?;
+        non_negative("kinematic_viscosity", self.kinematic_viscosity)?;
         non_negative("boundary_viscosity", self.boundary_viscosity)?;
         if let Some(c) = self.speed_of_sound {
             positive("speed_of_sound", c)?;

@@ -90,7 +90,7 @@
 use crate::CubicSpline;
 use crate::Grid;
 use crate::lanes::{self, CellReach, GridColumns, LANES, Lane, Packed};
-use crate::wcsph::{MIN_CHUNK, Neighbourhood, Params};
+use crate::wcsph::{self, MIN_CHUNK, Neighbourhood, Params};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::cell::RefCell;
@@ -487,7 +487,7 @@ fn pressure_velocity(s_lists: &Lists, kappa: &[f32], dt: f32, dv: &mut [Vector3<
 }
 
 /// The fluid pairs' part of WCSPH's force pass ([`crate::wcsph::accelerations`]: the
-/// pressure terms `p/ρ²`, here the warm start, and Monaghan's viscosity), over the step's
+/// pressure terms `p/ρ²`, here the warm start, and the viscosities), over the step's
 /// neighbour lists instead of the grid, added to `acc`. The same pair term with the same
 /// stored `∇W_ij`, so it stays antisymmetric; it visits the about 28 neighbours of a particle
 /// instead of the about 160 candidates a lane pass packs, and needs no kernel evaluation.
@@ -500,7 +500,26 @@ pub(crate) fn add_fluid_forces(
     pressure_term: &[f32],
     acc: &mut [Vector3<f32>],
 ) {
+    if p.nu > 0.0 {
+        fluid_forces::<true>(p, s, x, v, density, pressure_term, acc);
+    } else {
+        fluid_forces::<false>(p, s, x, v, density, pressure_term, acc);
+    }
+}
+
+/// [`add_fluid_forces`], with the Newtonian viscosity's term ([`wcsph::newtonian_pi`]) where
+/// `NEWTONIAN`.
+fn fluid_forces<const NEWTONIAN: bool>(
+    p: &Params,
+    s: &Scratch,
+    x: &[Vector3<f32>],
+    v: &[Vector3<f32>],
+    density: &[f32],
+    pressure_term: &[f32],
+    acc: &mut [Vector3<f32>],
+) {
     let (visc, eps) = (p.viscosity(), p.viscosity_softening());
+    let newtonian = p.newtonian();
     acc.par_chunks_mut(CHUNK)
         .zip(s.lists.par_iter())
         .enumerate()
@@ -514,9 +533,14 @@ pub(crate) fn add_fluid_forces(
                     let j = j as usize;
                     let d = xi - x[j];
                     let r2 = d.norm_squared();
+                    let vx = (vi - v[j]).dot(&d);
                     // Only approaching pairs are damped: `min(v_ij·x_ij, 0)`.
-                    let vx = (vi - v[j]).dot(&d).min(0.0);
-                    let pi = -visc * vx / ((rho_i + density[j]) * (r2 + eps));
+                    let pi = -visc * vx.min(0.0) / ((rho_i + density[j]) * (r2 + eps));
+                    let pi = if NEWTONIAN {
+                        pi + wcsph::newtonian_pi(newtonian, eps, rho_i, density[j], r2, vx)
+                    } else {
+                        pi
+                    };
                     let s = p.mass * (pr_i + pressure_term[j] + pi);
                     f[0] -= g[0] * s;
                     f[1] -= g[1] * s;

@@ -31,4 +31,6 @@ pub use grid::{CellBlock, Grid};
 pub use kernel::CubicSpline;
 pub use nalgebra;
 pub use wide;
-pub use world::{MAX_PARTICLES, PhaseTimes, StepInfo, World, WorldState, sample_block};
+pub use world::{
+    MAX_PARTICLES, PhaseTimes, StepInfo, VISCOUS_STEP, World, WorldState, sample_block,
+};

@@ -1,6 +1,30 @@
 //! Weakly compressible SPH (Becker & Teschner 2007, "Weakly compressible SPH for free surface
 //! flows"): density by summation, the Tait equation of state, the symmetric pressure force and
-//! Monaghan's artificial viscosity, with Akinci 2012 boundary particles.
+//! Monaghan's artificial viscosity, with Akinci 2012 boundary particles; and a Newtonian
+//! viscosity, which DFSPH's force pass shares.
+//!
+//! # The Newtonian viscosity
+//!
+//! [`crate::Config::kinematic_viscosity`] `ν` adds the SPH Laplacian
+//! `ν∇²v_i ≈ 2(d+2)ν Σ_j (m/ρ_j) (v_ij·x_ij)/(|x_ij|² + 0.01h²) ∇W_ij` (Monaghan 2005,
+//! "Smoothed particle hydrodynamics", Rep. Prog. Phys. 68; the form whose `α` gives
+//! `ν = αhc/(2(d+2))`), with `1/ρ_j` made `2/(ρ_i + ρ_j)`: a term
+//! `Π^ν_ij = −4(d+2)ν (v_ij·x_ij)/((ρ_i + ρ_j)(|x_ij|² + 0.01h²))`, `d = 3`, added to each
+//! pair's `p_i/ρ_i² + p_j/ρ_j²` like the artificial `Π_ij`, but on every pair, approaching or
+//! not. It is symmetric in `i` and `j` and acts along `x_ij`, so the pair forces are equal,
+//! opposite and central: linear and angular momentum are conserved exactly
+//! (`tests/tests/conservation.rs`), and a blob spinning rigidly keeps its spin.
+//!
+//! **\[choice\]** This form, not Morris, Fox & Zhu's (1997, eq. 8), whose force lies along
+//! `v_ij`. Measured 2026-12-17: Morris's spun a free cube of water rotating at 1 rad/s down by
+//! 65% in one second at `ν` = 0.005 m²/s (the one-sided neighbourhoods at its surface make
+//! torques), where this one keeps its angular momentum to round-off. The price is accuracy on
+//! a lattice: with a support of two spacings the kernel's fourth moment on a cubic lattice is
+//! far from isotropic, so for a divergence-free field this gives 0.70 times the exact
+//! Laplacian for shear along a lattice axis and 1.43 times along a diagonal (Morris's, which
+//! needs only the second moment: 0.99 for both); 0.79–1.01 with the lattice jittered by ±0.3
+//! spacings. In a flow under way the decay of a Taylor–Green cell ran at 0.74–0.84 times the
+//! exact rate (`tests/tests/viscous_decay.rs`).
 //!
 //! Every function gathers: each fluid particle sums over its own neighbours, in the fixed
 //! order the grid gives, and writes only its own entry. There are no atomics and the result
@@ -28,6 +52,8 @@ pub(crate) struct Params {
     pub stiffness: f32,
     pub speed_of_sound: f32,
     pub alpha: f32,
+    /// The kinematic viscosity `ν` (m²/s) of [`crate::Config::kinematic_viscosity`].
+    pub nu: f32,
     pub alpha_boundary: f32,
     pub gravity: Vector3<f32>,
 }
@@ -38,6 +64,12 @@ impl Params {
     #[inline]
     pub fn viscosity(&self) -> f32 {
         2.0 * self.alpha * self.h * self.speed_of_sound
+    }
+
+    /// `4(d+2)ν = 20ν`, the factor of the Newtonian pair term (see [`newtonian_pi`]).
+    #[inline]
+    pub fn newtonian(&self) -> f32 {
+        20.0 * self.nu
     }
 
     /// `0.01h²`, which keeps the denominator of `Π_ij` away from zero (eq. 10).
@@ -285,11 +317,26 @@ fn pack_forces(
     pk.cell = Some(cell);
 }
 
+/// The Newtonian viscosity's pair term `Π^ν_ij` (the module's notes), from
+/// [`Params::newtonian`], the softening `0.01h²`, both densities, `|x_ij|²` and `v_ij·x_ij`.
+#[inline(always)]
+pub(crate) fn newtonian_pi(
+    newtonian: f32,
+    eps: f32,
+    rho_i: f32,
+    rho_j: f32,
+    r2: f32,
+    vx: f32,
+) -> f32 {
+    -newtonian * vx / ((rho_i + rho_j) * (r2 + eps))
+}
+
 /// The fluid part of particle `i`'s acceleration over packed candidates (see
-/// [`accelerations`]).
+/// [`accelerations`]); with `NEWTONIAN`, the Newtonian viscosity's term too, in the lane form
+/// of [`newtonian_pi`].
 #[inline]
 #[allow(clippy::too_many_arguments)]
-fn fluid_acceleration(
+fn fluid_acceleration<const NEWTONIAN: bool>(
     p: &Params,
     visc: f32,
     eps: f32,
@@ -303,6 +350,7 @@ fn fluid_acceleration(
     let (vx_i, vy_i, vz_i) = (Lane::splat(vi.x), Lane::splat(vi.y), Lane::splat(vi.z));
     let (rho_i, pr_i) = (Lane::splat(rho_i), Lane::splat(pr_i));
     let (visc, eps, mass) = (Lane::splat(visc), Lane::splat(eps), Lane::splat(p.mass));
+    let newtonian = Lane::splat(p.newtonian());
     let (mut ax, mut ay, mut az) = (Lane::ZERO, Lane::ZERO, Lane::ZERO);
     let cols = pk
         .col(0)
@@ -321,8 +369,14 @@ fn fluid_acceleration(
         let vx = (vx_i - bvx) * dx + (vy_i - bvy) * dy + (vz_i - bvz) * dz;
         // One division: `ν_ij/(|x_ij|² + ε) = visc/((ρ_i + ρ_j)(|x_ij|² + ε))`, still
         // symmetric in `i` and `j`.
-        let pi = -visc * vx / ((rho_i + brho) * (r2 + eps));
-        let s = pr_i + bpr + vx.simd_lt(Lane::ZERO).bitselect(pi, Lane::ZERO);
+        let s = if NEWTONIAN {
+            // Both viscosities over the one division.
+            let approaching = vx.simd_lt(Lane::ZERO).bitselect(visc * vx, Lane::ZERO);
+            pr_i + bpr - (approaching + newtonian * vx) / ((rho_i + brho) * (r2 + eps))
+        } else {
+            let pi = -visc * vx / ((rho_i + brho) * (r2 + eps));
+            pr_i + bpr + vx.simd_lt(Lane::ZERO).bitselect(pi, Lane::ZERO)
+        };
         let f = mass * s;
         ax -= dx * g * f;
         ay -= dy * g * f;
@@ -377,7 +431,8 @@ fn boundary_acceleration(
 /// 2007, eq. 6), Monaghan's artificial viscosity `−Σ_j m Π_ij ∇W_ij` with
 /// `Π_ij = −ν (v_ij·x_ij)/(|x_ij|² + 0.01h²)` for approaching pairs and
 /// `ν = 2αhc/(ρ_i + ρ_j)` (Becker & Teschner 2007, eqs. 10–11; `h` is our support radius),
-/// and the boundary terms. Each pair term is written so that the `j → i` term is the exact
+/// the Newtonian viscosity's `Π^ν_ij` where `ν > 0` ([`newtonian_pi`]), and the boundary
+/// terms. Each pair term is written so that the `j → i` term is the exact
 /// negation of the `i → j` term, so momentum is conserved to round-off. (A particle's own
 /// term, and that of any pair at distance 0, vanishes: `∇W(0) = 0`.)
 ///
@@ -412,7 +467,11 @@ pub(crate) fn accelerations(
                         pack_forces(p, nb, x, v, density, pressure_term, cell, fluid, pk);
                     }
                     let (xi, vi, rho_i, pr_i) = (x[i], v[i], density[i], pressure_term[i]);
-                    let mut a = fluid_acceleration(p, visc, eps, &xi, &vi, rho_i, pr_i, &pk.fluid);
+                    let mut a = if p.nu > 0.0 {
+                        fluid_acceleration::<true>(p, visc, eps, &xi, &vi, rho_i, pr_i, &pk.fluid)
+                    } else {
+                        fluid_acceleration::<false>(p, visc, eps, &xi, &vi, rho_i, pr_i, &pk.fluid)
+                    };
                     if !pk.boundary.is_empty() {
                         a += boundary_acceleration(p, eps, &xi, &vi, rho_i, pr_i, &pk.boundary);
                     }

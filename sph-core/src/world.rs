@@ -112,6 +112,14 @@ fn wall_offset(config: &Config) -> f32 {
     rest_distance(&CubicSpline::new(config.support()), 2.0 * r) - r
 }
 
+/// The Newtonian viscosity's step bound `Δt ≤ VISCOUS_STEP·d²/ν` (with `d = 2r`). Monaghan
+/// (1992) gives 0.125 with his smoothing length, here `d`; a Fourier analysis of this
+/// Laplacian on the cubic lattice puts explicit Euler's limit at 0.14, and DFSPH's steps grew
+/// unstable at 0.11 (a Taylor–Green cell at 5 cm/s with `ν` = 0.005 m²/s and `d` = 1 cm,
+/// without gravity, measured 2026-12-17; stable at 0.10 and below). **\[choice\]** 0.05, half
+/// of the largest step seen stable.
+pub const VISCOUS_STEP: f32 = 0.05;
+
 /// The box whose surface the walls sample: the domain grown by [`wall_offset`].
 fn wall_box(config: &Config) -> ([f32; 3], [f32; 3]) {
     let offset = wall_offset(config);
@@ -427,6 +435,7 @@ impl World {
             stiffness: rest_density * speed_of_sound * speed_of_sound / 7.0,
             speed_of_sound,
             alpha: config.viscosity,
+            nu: config.kinematic_viscosity,
             alpha_boundary: config.boundary_viscosity,
             gravity,
         };
@@ -959,7 +968,8 @@ impl World {
     }
 
     /// The CFL step for signal speed `c + v_max` and acceleration `a_max`, with DFSPH's
-    /// bound `Δt ≤ λ·√(d/|g|)` ([`crate::dfsph`]), cut to the next frame time.
+    /// bound `Δt ≤ λ·√(d/|g|)` ([`crate::dfsph`]) and the viscous bound, cut to the next
+    /// frame time.
     fn step_size(&self, c: f32, v_max: f32, a_max: f32) -> (f32, bool) {
         let mut dt = cfl_time_step(
             self.config.cfl,
@@ -973,6 +983,11 @@ impl World {
         let g = self.params.gravity.norm();
         if matches!(self.config.solver, Solver::Dfsph(_)) && g > 0.0 {
             let bound = dfsph::STEP_BOUND * (self.diameter / g).sqrt();
+            dt = dt.min(bound.max(self.config.dt_min));
+        }
+        if self.params.nu > 0.0 {
+            // The explicit viscous term's stability, `Δt ≤ VISCOUS_STEP·d²/ν`.
+            let bound = VISCOUS_STEP * self.diameter * self.diameter / self.params.nu;
             dt = dt.min(bound.max(self.config.dt_min));
         }
         match self.config.frame_interval {
@@ -1322,10 +1337,11 @@ mod tests {
     }
 
     /// A block of fluid jittered by up to ±0.15h, so that pair distances take every value,
-    /// against the walls, with a moving body in it.
-    fn disordered_world() -> World {
+    /// against the walls, with a moving body in it; with kinematic viscosity `nu`.
+    fn disordered_world(nu: f32) -> World {
         let mut config = Config::new(0.02, Aabb::new([0.0; 3], [0.5, 0.4, 0.3]));
         config.speed_of_sound = Some(20.0);
+        config.kinematic_viscosity = nu;
         // Jitter packs some pairs closely: this world tests the passes, not the physics.
         config.max_density_error = 2.0;
         let mut positions = sample_block([0.0; 3], [0.3, 0.3, 0.3], 0.02);
@@ -1353,10 +1369,17 @@ mod tests {
     }
 
     /// The packed, lane-wise density and force passes against a brute-force sum over every
-    /// pair, written from the formulas: equal to `f32` round-off.
+    /// pair, written from the formulas: equal to `f32` round-off. Without and with the
+    /// Newtonian viscosity (`ν = 0.2` m²/s: its term 10% off fails the comparison).
     #[test]
     fn packed_passes_match_brute_force() {
-        let w = disordered_world();
+        for nu in [0.0, 0.2] {
+            packed_passes_match_brute_force_with(nu);
+        }
+    }
+
+    fn packed_passes_match_brute_force_with(nu: f32) {
+        let w = disordered_world(nu);
         let n = w.positions.len();
         let nb = neighbourhood(&w.grid, &w.boundary);
         let (mut rho, mut pr) = (vec![0.0; n], vec![0.0; n]);
@@ -1415,6 +1438,7 @@ mod tests {
                 if vx < 0.0 {
                     s += -(visc / (rho[i] + rho[j])) * vx / (r * r + p.viscosity_softening());
                 }
+                s += -(p.newtonian() / (rho[i] + rho[j])) * vx / (r * r + p.viscosity_softening());
                 a -= (k.grad(&xij, r) * (p.mass * s)).cast::<f64>();
             }
             for (xb, vb, vol) in &boundary {
@@ -1443,7 +1467,7 @@ mod tests {
     /// pressure term arrive where its position does, in the order a plain grid lists.
     #[test]
     fn arrays_stay_aligned_through_the_sort() {
-        let mut w = disordered_world();
+        let mut w = disordered_world(0.0);
         w.step().unwrap();
         // Moved by the step's integration after its re-sort? Make sure of disorder.
         w.positions.reverse();
@@ -1542,7 +1566,11 @@ mod tests {
 
     /// The disordered world with DFSPH's densities, geometry and neighbour lists.
     fn dfsph_world() -> (World, Vec<f32>, dfsph::Scratch) {
-        let w = disordered_world();
+        dfsph_world_with(0.0)
+    }
+
+    fn dfsph_world_with(nu: f32) -> (World, Vec<f32>, dfsph::Scratch) {
+        let w = disordered_world(nu);
         let n = w.positions.len();
         let nb = neighbourhood(&w.grid, &w.boundary);
         let mut rho = vec![0.0; n];
@@ -1594,11 +1622,17 @@ mod tests {
 
     /// DFSPH's force pass, with the fluid pairs taken from its neighbour lists, against the
     /// grid's lane pass over every candidate (itself checked against brute force above):
-    /// pressure terms and viscosity, with the disordered world's approaching and receding
-    /// pairs, equal to `f32` round-off.
+    /// pressure terms and viscosities, with the disordered world's approaching and receding
+    /// pairs, equal to `f32` round-off; without and with the Newtonian viscosity.
     #[test]
     fn dfsph_force_pass_over_the_lists_matches_the_grid_pass() {
-        let (w, rho, s) = dfsph_world();
+        for nu in [0.0, 0.2] {
+            dfsph_force_pass_matches_with(nu);
+        }
+    }
+
+    fn dfsph_force_pass_matches_with(nu: f32) {
+        let (w, rho, s) = dfsph_world_with(nu);
         let n = w.positions.len();
         let pr: Vec<f32> = (0..n).map(|i| 1e-3 * ((i * 7919) % 13) as f32).collect();
         let nb = neighbourhood(&w.grid, &w.boundary);

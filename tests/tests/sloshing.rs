@@ -8,9 +8,10 @@
 //! viscosity and no wall friction. With the default `viscosity = 0.02` the same wave runs
 //! 6.5% fast (both solvers, measured 2026-12-17), faster still at smaller amplitudes (13%
 //! at `a = H/60`, DFSPH at `r` = 6 mm); with the default wall friction as well, 10–12% fast,
-//! its first swing damped to 61% of the theory's. Monaghan's term acts on approaching pairs
-//! only and is not a Newtonian viscosity, which would slow the wave. The README's
-//! validation table records this.
+//! its first swing damped to 61% of the theory's. It is not the artificial term's form: the
+//! Newtonian viscosity (`viscosity = 0`, `kinematic_viscosity` 10⁻⁴ and 10⁻³ m²/s) runs the
+//! wave 6.0% and 9.1% fast with DFSPH, 6.4% and 6.3% with WCSPH, where theory moves the period
+//! by far less than 1%. The README's validation table records this.
 
 use sph_core::nalgebra::Vector3;
 use sph_core::{Aabb, Config, Solver, World, sample_block};
