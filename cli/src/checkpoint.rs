@@ -2,9 +2,12 @@
 //! snapshot), diffuse particles with their random-number counter — and the settings to
 //! continue it, so that a resumed run ends bit-identical to an uninterrupted one.
 //!
-//! File layout: the magic `SPHCKPT1`, the payload's length (u64, little-endian) and CRC-32
-//! (u32), then the payload: zstd-compressed postcard. Written under a temporary name, synced
-//! and renamed, so a checkpoint on disk is always whole.
+//! File layout: the magic `SPHCKPT` and the format's digit, the payload's length (u64,
+//! little-endian) and CRC-32 (u32), then the payload: zstd-compressed postcard. Written under a
+//! temporary name, synced and renamed, so a checkpoint on disk is always whole. Postcard
+//! stores fields by position, so a new field anywhere in the state changes the format: its
+//! digit goes up, and a checkpoint of another format is refused by name instead of read
+//! misaligned. Format 2 (2026-12-17) added `sph_core::Config::kinematic_viscosity`.
 
 use crate::frames::FrameSteps;
 use crate::sim::SimulationState;
@@ -14,7 +17,11 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-const MAGIC: &[u8; 8] = b"SPHCKPT1";
+/// Every format's first seven bytes: a file that starts so is a checkpoint, of whatever
+/// format, and may be replaced by a new one.
+const KIND: &[u8; 7] = b"SPHCKPT";
+/// This build's format.
+const FORMAT: u8 = b'2';
 
 /// How the run records, kept so that `--resume` continues it the same way.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -48,7 +55,7 @@ pub struct Checkpoint {
 /// Checks that a checkpoint may be written at `path`: its folder exists and nothing but an
 /// earlier checkpoint (or nothing) is there.
 pub fn check_writable(path: &Path) -> Result<()> {
-    sph_io::files::check_replaceable(path, MAGIC, "an sph checkpoint").map_err(anyhow::Error::msg)
+    sph_io::files::check_replaceable(path, KIND, "an sph checkpoint").map_err(anyhow::Error::msg)
 }
 
 pub fn write(path: &Path, checkpoint: &Checkpoint) -> Result<()> {
@@ -57,7 +64,8 @@ pub fn write(path: &Path, checkpoint: &Checkpoint) -> Result<()> {
     let tmp = sph_io::files::scratch_path(path);
     let written = (|| -> std::io::Result<()> {
         let mut file = std::fs::File::create(&tmp)?;
-        file.write_all(MAGIC)?;
+        file.write_all(KIND)?;
+        file.write_all(&[FORMAT])?;
         file.write_all(&(compressed.len() as u64).to_le_bytes())?;
         file.write_all(&crc32fast::hash(&compressed).to_le_bytes())?;
         file.write_all(&compressed)?;
@@ -73,8 +81,16 @@ pub fn write(path: &Path, checkpoint: &Checkpoint) -> Result<()> {
 pub fn read(path: &Path) -> Result<Checkpoint> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
     let what = path.display();
-    if bytes.len() < 20 || &bytes[..8] != MAGIC {
+    if bytes.len() < 20 || &bytes[..7] != KIND {
         bail!("{what} is not an sph checkpoint");
+    }
+    if bytes[7] != FORMAT {
+        bail!(
+            "{what} is a checkpoint of format {}, written by another version of sph; this one \
+             reads format {}: start the run again without --resume",
+            char::from(bytes[7]).escape_default(),
+            char::from(FORMAT)
+        );
     }
     let len = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes"));
     let crc = u32::from_le_bytes(bytes[16..20].try_into().expect("4 bytes"));

@@ -94,6 +94,7 @@ fn simulation(r: f32, gravity: f32, duration: f64) -> Simulation {
         rest_density: 1000.0,
         gravity: [0.0, -gravity, 0.0],
         viscosity: 0.02,
+        kinematic_viscosity: None,
         boundary_viscosity: None,
         speed_of_sound: None,
         duration,

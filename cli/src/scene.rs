@@ -40,6 +40,8 @@ pub struct Simulation {
     #[serde(default = "defaults::viscosity")]
     pub viscosity: f32,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kinematic_viscosity: Option<f32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub boundary_viscosity: Option<f32>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed_of_sound: Option<f32>,
@@ -384,6 +386,9 @@ impl Scene {
         config.rest_density = s.rest_density;
         config.gravity = s.gravity;
         config.viscosity = s.viscosity;
+        if let Some(nu) = s.kinematic_viscosity {
+            config.kinematic_viscosity = nu;
+        }
         if let Some(b) = s.boundary_viscosity {
             config.boundary_viscosity = b;
         }
@@ -506,6 +511,7 @@ pub fn config_key(field: &str) -> String {
         "rest_density",
         "gravity",
         "viscosity",
+        "kinematic_viscosity",
         "boundary_viscosity",
         "speed_of_sound",
     ];

@@ -287,6 +287,12 @@ fn bad_scene_files_name_the_key_and_line() {
             Some(5),
         ),
         (
+            "a negative kinematic viscosity",
+            "duration = 0.2",
+            &["duration = 0.2\nkinematic_viscosity = -1e-3"],
+            Some(5),
+        ),
+        (
             "a duration shorter than one frame",
             "duration = 0.2",
             &["duration = 0.001"],
@@ -831,11 +837,22 @@ fn ctrl_c_writes_a_checkpoint_that_resumes() {
 #[test]
 fn damaged_checkpoints_are_refused() {
     let bad = temp("bad.ckpt");
-    std::fs::write(&bad, b"SPHCKPT1 but then nothing sensible").unwrap();
+    std::fs::write(&bad, b"SPHCKPT2 but then nothing sensible").unwrap();
     let o = sph().args(["run", "--resume"]).arg(&bad).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("bad.ckpt"), "{err}");
+    // A checkpoint of the format before `kinematic_viscosity` is refused by its format, not
+    // decoded with its fields out of place.
+    let old = temp("old.ckpt");
+    std::fs::write(&old, b"SPHCKPT1 and then a payload of format 1").unwrap();
+    let o = sph().args(["run", "--resume"]).arg(&old).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("old.ckpt") && err.contains("format 1"),
+        "{err}"
+    );
     let o = sph()
         .args(["run", "--resume"])
         .arg(&bad)
