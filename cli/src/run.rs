@@ -336,9 +336,23 @@ pub fn run(mut opts: RunOptions) -> Result<Outcome> {
     let interactive = !opts.quiet && std::io::stderr().is_terminal();
     if !opts.quiet {
         let bodies = sim.coupling.bodies().len();
+        let config = sim.fluid.config();
+        let nu = config.kinematic_viscosity;
+        // The viscous bound on the step, when it binds before `dt_max`.
+        let viscosity = if nu > 0.0 {
+            let d = 2.0 * config.particle_radius;
+            let bound = sph_core::VISCOUS_STEP * d * d / nu;
+            if bound < config.dt_max {
+                format!(", ν = {nu} m²/s (steps ≤ {bound:.2e} s)")
+            } else {
+                format!(", ν = {nu} m²/s")
+            }
+        } else {
+            String::new()
+        };
         say!(
-            "{}: {} fluid, {} boundary particles, {bodies} bodies, c = {:.1} m/s, {frames} \
-             frames at {:.4} s → {}",
+            "{}: {} fluid, {} boundary particles, {bodies} bodies, c = {:.1} m/s{viscosity}, \
+             {frames} frames at {:.4} s → {}",
             resolved.name,
             sim.fluid.positions().len(),
             sim.fluid.boundary().len(),

@@ -94,11 +94,21 @@ pub struct Config {
     /// Newtonian kinematic viscosity `ν` (m²/s) between fluid particles, added to the
     /// artificial term; default 0. The SPH Laplacian of Monaghan (2005) on every pair, in the
     /// form of the artificial term, so it conserves linear and angular momentum exactly
-    /// ([`crate::wcsph`] gives the formula and why this form). Water's 10⁻⁶ m²/s is far
-    /// below what SPH resolves at practical spacings; 10⁻³–10⁻¹ give oil- to honey-like
-    /// fluids. The step obeys the explicit term's stability bound `Δt ≤ 0.05·d²/ν`
-    /// ([`crate::VISCOUS_STEP`]), so large values cost steps: at `d` = 1 cm and `ν` = 0.1
-    /// m²/s, 0.05 ms.
+    /// ([`crate::wcsph`] gives the formula and why this form). It acts between fluid
+    /// particles only: walls and bodies take their friction from
+    /// [`Config::boundary_viscosity`], whatever `ν`, so flows set by wall shear (Couette,
+    /// Poiseuille, honey on a plate) do not follow `ν`. Values of 10⁻³–10⁻¹ give oil- to
+    /// honey-like fluids; water's 10⁻⁶ m²/s decays a flow far more slowly than SPH's own
+    /// numerical losses do, though even it changes a small sloshing wave's period (the
+    /// README's validation table).
+    ///
+    /// The step obeys the explicit term's stability bound `Δt ≤ 0.05·d²/ν`
+    /// ([`crate::VISCOUS_STEP`]), so large values cost steps (0.05 ms at `d` = 1 cm and `ν` =
+    /// 0.1 m²/s), and a `ν` whose bound falls below `dt_min` is refused. With DFSPH such short
+    /// steps are a hazard: its density solve removes a density error within one step, with a
+    /// velocity of that error over `Δt`, so the first step of a block at rest reached 1.8 m/s
+    /// at `Δt` = 5·10⁻⁵ s and 18 m/s at 5·10⁻⁶ s (WCSPH: 2 mm/s and less); prefer WCSPH for
+    /// very viscous fluids.
     ///
     /// How exact it is: against the exact Laplacian of divergence-free fields on a cubic
     /// lattice it gives 0.70 (shear along an axis) to 1.43 times (shear along a diagonal,

@@ -404,6 +404,22 @@ impl World {
                 10.0 * v_max
             }
         };
+        // The viscous step bound must stay above the least step: below it the steps would be
+        // `dt_min` regardless and the explicit term unstable.
+        let nu = config.kinematic_viscosity;
+        if nu > 0.0 && VISCOUS_STEP * d * d / nu < config.dt_min {
+            return Err(ConfigError::new(
+                "kinematic_viscosity",
+                format!(
+                    "{nu} m²/s needs steps of at most {:.3e} s for particles {d} m across \
+                     ({VISCOUS_STEP}·d²/ν), below the least step, {} s: lower it below {:.3e} \
+                     m²/s or use larger particles",
+                    VISCOUS_STEP * d * d / nu,
+                    config.dt_min,
+                    VISCOUS_STEP * d * d / config.dt_min
+                ),
+            ));
+        }
         // The particle mass, ρ0² (pressures enter as p/ρ²) and the pressure stiffness ρ0·c²/7
         // must be normal numbers in f32, or the first step fails on a non-finite value that
         // names no setting.

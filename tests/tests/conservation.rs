@@ -129,11 +129,11 @@ fn momentum(solver: Solver, kinematic_viscosity: f32) {
         drift / s0
     );
     // The same round-off bound for `Σ m x × v`, whose positions round too; WCSPH keeps it
-    // (measured 3e-8 and 5e-7 of the scale). DFSPH's positions move with the whole of the
-    // density solve's velocity change while only `DRIFT_KEPT` (half) of it stays in the
-    // velocities (`sph_core::dfsph`), so each particle moves with a velocity it does not
-    // keep, and `Σ m x × v` drifts: 2.4e-4 of the scale without the viscosity, 2.9e-4 with
-    // it, and 1e-8 with all of the change kept (measured 2026-12-17).
+    // (measured 5e-7 of the scale without the viscosity, 3e-8 with it). DFSPH's positions
+    // move with the whole of the density solve's velocity change while only `DRIFT_KEPT`
+    // (half) of it stays in the velocities (`sph_core::dfsph`), so each particle moves with a
+    // velocity it does not keep, and `Σ m x × v` drifts: 2.4e-4 of the scale without the
+    // viscosity, 3.3e-4 with it, and 1e-8 with all of the change kept (measured 2026-12-17).
     let angular_bound = match solver {
         Solver::Wcsph => 1e-5,
         Solver::Dfsph(_) => 1e-3,

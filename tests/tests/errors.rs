@@ -43,6 +43,17 @@ fn invalid_configurations_name_the_field() {
         }),
         "rest_density"
     );
+    // A viscosity whose stable step (0.05·d²/ν) lies below `dt_min`: at 200 m²/s a run once
+    // stepped at `dt_min` and failed in its sixth step with advice that could not help.
+    for nu in [-1e-3, f32::NAN, 200.0, 1e38] {
+        assert_eq!(
+            field_of(Config {
+                kinematic_viscosity: nu,
+                ..base()
+            }),
+            "kinematic_viscosity"
+        );
+    }
     // Values each of which once passed validation and failed at the first step on a
     // non-finite velocity that named no setting, or hung finding the walls' rest distance.
     assert_eq!(

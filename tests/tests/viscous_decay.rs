@@ -11,14 +11,14 @@
 //! spacings the SPH Laplacian (Monaghan 2005, `sph_core::wcsph`) of a divergence-free field
 //! depends on how the particles lie: on a cubic lattice it is 0.70 times the exact one for
 //! shear along a lattice axis and 1.43 times along a diagonal (a Taylor–Green cell in a
-//! lattice plane), from the kernel's fourth moments. So the rate is measured, not matched:
-//! over the first 0.2 s, the lattice whole, the mode decays at 1.06–1.08 times the exact rate, and
-//! the slope over 0.2–1.2 s is 0.74 (DFSPH) and 0.79 (WCSPH) times it, falling as the vortex
-//! turns the lattice towards its axis orientation (its centre turns by some 50° in that time).
-//! Measured 2026-12-17 besides: 0.76 and 0.84 at half the spacing; 0.76 and 0.81 in a tank
-//! twice as wide with four times the viscosity (the same exact rate); 0.66 (DFSPH) from a
-//! lattice first stirred and left to settle. The bound, 0.6–1.43 times the exact rate, holds
-//! all of these; a term a factor 2 off either way, missing or reversed falls outside.
+//! lattice plane), from the kernel's fourth moments; so the rate must lie within 0.70–1.43
+//! times the exact one. It is fitted over the first 0.4 s, while the lattice the run starts
+//! from has turned by less than 20° at the cell's centre. Later the decay slows, as the
+//! vortex turns the lattice towards its axis orientation and the layers near the walls, the
+//! floor and the free surface (which have no viscous term beyond the fluid) take over:
+//! measured 2026-12-17 over 0.2–1.2 s, 0.74 (DFSPH) and 0.79 (WCSPH) times the exact rate,
+//! against 1.05 and 1.08 over the first 0.4 s. With the term's factor changed, twice too
+//! strong gave 1.74 and 1.82 and half as strong 0.61 and 0.64: both fall outside.
 
 use sph_core::nalgebra::Vector3;
 use sph_core::{Aabb, Config, Solver, World, sample_block};
@@ -76,14 +76,12 @@ fn decay(solver: Solver) {
             .sum::<f64>()
     };
     let e0 = energy(&world);
-    let mut samples = Vec::new();
-    while world.time() < 1.2 - 1e-9 {
+    let mut samples = vec![(0.0, amplitude(&world).ln())];
+    while world.time() < 0.4 - 1e-9 {
         world.advance_frame().expect("stable run");
-        if world.time() >= 0.2 - 1e-9 {
-            samples.push((world.time(), amplitude(&world).ln()));
-        }
+        samples.push((world.time(), amplitude(&world).ln()));
     }
-    // Least-squares slope of ln(amplitude) over 0.2–1.2 s.
+    // Least-squares slope of ln(amplitude) over 0–0.4 s.
     let n = samples.len() as f64;
     let (st, sa) = samples
         .iter()
@@ -103,7 +101,7 @@ fn decay(solver: Solver) {
     );
     assert!(e1 < e0, "the kinetic energy grew: {e1} against {e0}");
     assert!(
-        rate > 0.6 * exact && rate < 1.43 * exact,
+        rate > 0.70 * exact && rate < 1.43 * exact,
         "decay rate {rate}/s, {:.2} times the exact {exact}/s",
         rate / exact
     );
