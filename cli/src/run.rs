@@ -339,16 +339,12 @@ pub fn run(mut opts: RunOptions) -> Result<Outcome> {
         let config = sim.fluid.config();
         let nu = config.kinematic_viscosity;
         // The viscous bound on the step, when it binds before `dt_max`.
-        let viscosity = if nu > 0.0 {
-            let d = 2.0 * config.particle_radius;
-            let bound = sph_core::VISCOUS_STEP * d * d / nu;
-            if bound < config.dt_max {
+        let viscosity = match config.viscous_step_bound() {
+            Some(bound) if bound < config.dt_max => {
                 format!(", ν = {nu} m²/s (steps ≤ {bound:.2e} s)")
-            } else {
-                format!(", ν = {nu} m²/s")
             }
-        } else {
-            String::new()
+            Some(_) => format!(", ν = {nu} m²/s"),
+            None => String::new(),
         };
         say!(
             "{}: {} fluid, {} boundary particles, {bodies} bodies, c = {:.1} m/s{viscosity}, \

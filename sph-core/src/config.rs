@@ -193,6 +193,14 @@ impl Config {
         }
     }
 
+    /// The Newtonian viscosity's bound on the step, `VISCOUS_STEP·d²/ν` with `d = 2r`
+    /// ([`crate::VISCOUS_STEP`]); `None` without the viscosity.
+    pub fn viscous_step_bound(&self) -> Option<f32> {
+        let nu = self.kinematic_viscosity;
+        let d = 2.0 * self.particle_radius;
+        (nu > 0.0).then(|| crate::VISCOUS_STEP * d * d / nu)
+    }
+
     /// The support radius in force: the configured one or `4r`.
     pub fn support(&self) -> f32 {
         self.support_radius.unwrap_or(4.0 * self.particle_radius)

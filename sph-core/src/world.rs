@@ -406,15 +406,16 @@ impl World {
         };
         // The viscous step bound must stay above the least step: below it the steps would be
         // `dt_min` regardless and the explicit term unstable.
-        let nu = config.kinematic_viscosity;
-        if nu > 0.0 && VISCOUS_STEP * d * d / nu < config.dt_min {
+        if let Some(bound) = config.viscous_step_bound()
+            && bound < config.dt_min
+        {
             return Err(ConfigError::new(
                 "kinematic_viscosity",
                 format!(
-                    "{nu} m²/s needs steps of at most {:.3e} s for particles {d} m across \
+                    "{} m²/s needs steps of at most {bound:.3e} s for particles {d} m across \
                      ({VISCOUS_STEP}·d²/ν), below the least step, {} s: lower it below {:.3e} \
                      m²/s or use larger particles",
-                    VISCOUS_STEP * d * d / nu,
+                    config.kinematic_viscosity,
                     config.dt_min,
                     VISCOUS_STEP * d * d / config.dt_min
                 ),
@@ -1001,9 +1002,8 @@ impl World {
             let bound = dfsph::STEP_BOUND * (self.diameter / g).sqrt();
             dt = dt.min(bound.max(self.config.dt_min));
         }
-        if self.params.nu > 0.0 {
-            // The explicit viscous term's stability, `Δt ≤ VISCOUS_STEP·d²/ν`.
-            let bound = VISCOUS_STEP * self.diameter * self.diameter / self.params.nu;
+        if let Some(bound) = self.config.viscous_step_bound() {
+            // The explicit viscous term's stability.
             dt = dt.min(bound.max(self.config.dt_min));
         }
         match self.config.frame_interval {
