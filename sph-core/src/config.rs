@@ -95,9 +95,9 @@ pub struct Config {
     /// artificial term; default 0. The SPH Laplacian of Monaghan (2005) on every pair, in the
     /// form of the artificial term, so it conserves linear and angular momentum exactly
     /// ([`crate::wcsph`] gives the formula and why this form). It acts between fluid
-    /// particles only: walls and bodies take their friction from
-    /// [`Config::boundary_viscosity`], whatever `ν`, so flows set by wall shear (Couette,
-    /// Poiseuille, honey on a plate) do not follow `ν`. Values of 10⁻³–10⁻¹ give oil- to
+    /// particles only; walls and bodies take theirs from
+    /// [`Config::boundary_kinematic_viscosity`] (for a fluid that sticks to them, set it to
+    /// `ν` too) and from [`Config::boundary_viscosity`]. Values of 10⁻³–10⁻¹ give oil- to
     /// honey-like fluids; water's 10⁻⁶ m²/s decays a flow far more slowly than SPH's own
     /// numerical losses do, though even it changes a small sloshing wave's period (the
     /// README's validation table).
@@ -118,6 +118,19 @@ pub struct Config {
     /// measured decay of a Taylor–Green cell.
     #[serde(default)]
     pub kinematic_viscosity: f32,
+    /// Newtonian kinematic viscosity `ν_b` (m²/s) between fluid and boundary particles, walls
+    /// and bodies alike; default 0. The same Laplacian as [`Config::kinematic_viscosity`]'s,
+    /// with each boundary particle standing for the fluid it displaces (its `Ψ_b = ρ0·V_b`
+    /// for `m_j`, the fluid particle's own density for `ρ_j`, the wall's or body's velocity
+    /// for `v_j`): a no-slip wall whose shear follows `ν_b`. A body feels the opposite
+    /// force. Set it to `ν` for a fluid that sticks to what it touches, and leave it at 0 for
+    /// walls the fluid slides along; [`Config::boundary_viscosity`]'s artificial term is
+    /// added to it, so set that to 0 for a wall whose friction is `ν_b`'s alone. How exact
+    /// it is (the square duct of `tests/tests/duct_decay.rs`) is in the README's validation
+    /// table ([`crate::wcsph`] gives the formula). The step obeys the same bound as `ν`'s,
+    /// with the larger of the two.
+    #[serde(default)]
+    pub boundary_kinematic_viscosity: f32,
     /// Artificial viscosity `α_b` between fluid and boundary particles (Akinci et al. 2012,
     /// eq. 12): 0 gives free-slip walls, larger values wall friction. The default, 0.5, acts
     /// as a no-slip wall: with it the collapse of a water column follows Martin & Moyce's
@@ -178,6 +191,7 @@ impl Config {
             gravity: [0.0, -9.81, 0.0],
             viscosity: 0.02,
             kinematic_viscosity: 0.0,
+            boundary_kinematic_viscosity: 0.0,
             boundary_viscosity: 0.5,
             speed_of_sound: None,
             cfl: 0.4,
@@ -193,12 +207,27 @@ impl Config {
         }
     }
 
-    /// The Newtonian viscosity's bound on the step, `VISCOUS_STEP·d²/ν` with `d = 2r`
-    /// ([`crate::VISCOUS_STEP`]); `None` without the viscosity.
+    /// The Newtonian viscosity's bound on the step, `VISCOUS_STEP·d²/ν` with `d = 2r` and the
+    /// larger of `ν` and `ν_b` ([`crate::VISCOUS_STEP`]); `None` without either.
     pub fn viscous_step_bound(&self) -> Option<f32> {
-        let nu = self.kinematic_viscosity;
+        let nu = self
+            .kinematic_viscosity
+            .max(self.boundary_kinematic_viscosity);
         let d = 2.0 * self.particle_radius;
         (nu > 0.0).then(|| crate::VISCOUS_STEP * d * d / nu)
+    }
+
+    /// The name and value of the larger Newtonian viscosity, `ν` or `ν_b`: the one that sets
+    /// [`Config::viscous_step_bound`].
+    pub fn binding_viscosity(&self) -> (&'static str, f32) {
+        if self.boundary_kinematic_viscosity > self.kinematic_viscosity {
+            (
+                "boundary_kinematic_viscosity",
+                self.boundary_kinematic_viscosity,
+            )
+        } else {
+            ("kinematic_viscosity", self.kinematic_viscosity)
+        }
     }
 
     /// The support radius in force: the configured one or `4r`.
@@ -257,6 +286,10 @@ impl Config {
         finite3("gravity", &self.gravity)?;
         non_negative("viscosity", self.viscosity)?;
         non_negative("kinematic_viscosity", self.kinematic_viscosity)?;
+        non_negative(
+            "boundary_kinematic_viscosity",
+            self.boundary_kinematic_viscosity,
+        )?;
         non_negative("boundary_viscosity", self.boundary_viscosity)?;
         if let Some(c) = self.speed_of_sound {
             positive("speed_of_sound", c)?;

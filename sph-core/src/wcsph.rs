@@ -1,7 +1,8 @@
 //! Weakly compressible SPH (Becker & Teschner 2007, "Weakly compressible SPH for free surface
 //! flows"): density by summation, the Tait equation of state, the symmetric pressure force and
 //! Monaghan's artificial viscosity, with Akinci 2012 boundary particles; and a Newtonian
-//! viscosity, which DFSPH's force pass shares.
+//! viscosity, which DFSPH's force pass shares, between fluid particles and, with no-slip
+//! velocities for the boundary particles, at walls and bodies (the notes below).
 //!
 //! # The Newtonian viscosity
 //!
@@ -25,6 +26,22 @@
 //! needs only the second moment: 0.99 for both); 0.79–1.01 with the lattice jittered by ±0.3
 //! spacings. In a flow under way the decay of a Taylor–Green cell ran at 0.74–0.84 times the
 //! exact rate (`tests/tests/viscous_decay.rs`).
+//!
+//! At walls and bodies, [`crate::Config::boundary_kinematic_viscosity`] `ν_b` adds the same
+//! term for each boundary particle `b`, standing for the fluid it displaces as in Akinci's
+//! density: `Ψ_b = ρ0·V_b` for `m_j`, the fluid particle's `ρ_i` for `ρ_j`, so
+//! `Π^ν_ib = −2(d+2)ν_b (v_ib·x_ib)/(ρ_i (|x_ib|² + 0.01h²))` on every pair, central, and the
+//! body feels the opposite force. For `v_b` it takes the no-slip velocity `2v_b − ṽ_b`, the
+//! wall's velocity reflected through the fluid's velocity `ṽ_b = Σ_j v_j W_bj / Σ_j W_bj`
+//! interpolated at the boundary particle (Adami, Hu & Adams 2012, "A generalized wall boundary
+//! condition for smoothed particle hydrodynamics", eqs. 22–23): a boundary particle lies
+//! beyond the wall's surface, where the fluid's velocity relative to a no-slip wall,
+//! continued across it, has turned over. **\[choice\]** This rather than Morris, Fox & Zhu's (1997)
+//! extrapolation by each pair's distances to the wall, which needs the wall's surface: here a
+//! boundary is its particles only. Measured 2026-12-17 on the square duct of
+//! `tests/tests/duct_decay.rs`: with `v_b` itself the duct's flow slowed at 0.77 of the rate
+//! the lattice's Laplacian gives with exact no-slip walls, as if the fluid slipped along
+//! them; with the reflected velocity, at 1.03–1.04.
 //!
 //! Every function gathers: each fluid particle sums over its own neighbours, in the fixed
 //! order the grid gives, and writes only its own entry. There are no atomics and the result
@@ -54,6 +71,8 @@ pub(crate) struct Params {
     pub alpha: f32,
     /// The kinematic viscosity `ν` (m²/s) of [`crate::Config::kinematic_viscosity`].
     pub nu: f32,
+    /// The kinematic viscosity `ν_b` (m²/s) of [`crate::Config::boundary_kinematic_viscosity`].
+    pub nu_boundary: f32,
     pub alpha_boundary: f32,
     pub gravity: Vector3<f32>,
 }
@@ -72,6 +91,13 @@ impl Params {
         20.0 * self.nu
     }
 
+    /// `2(d+2)ν_b = 10ν_b`, the factor of the Newtonian boundary pair term (see
+    /// [`boundary_pair_acceleration`]).
+    #[inline]
+    pub fn newtonian_boundary(&self) -> f32 {
+        10.0 * self.nu_boundary
+    }
+
     /// `0.01h²`, which keeps the denominator of `Π_ij` away from zero (eq. 10).
     #[inline]
     pub fn viscosity_softening(&self) -> f32 {
@@ -86,6 +112,8 @@ pub(crate) struct BoundaryLayer<'a> {
     /// Empty for a layer at rest.
     pub v: &'a [Vector3<f32>],
     pub volume: &'a [f32],
+    /// The no-slip velocities of [`ghost_velocities`] where `ν_b > 0`; empty otherwise.
+    pub ghost: &'a [Vector3<f32>],
 }
 
 /// The grids of one step.
@@ -123,6 +151,9 @@ struct ForceScratch {
     fluid: Packed<8>,
     /// Position, velocity (zero in the static layer), `Ψ_b = ρ0·V_b`.
     boundary: Packed<7>,
+    /// The boundary candidates' no-slip velocities ([`ghost_velocities`]), in the same
+    /// order; packed only where `ν_b > 0`.
+    ghost: Packed<3>,
 }
 
 /// Packs the density candidates of `cell`: its fluid neighbours weighted by `m`, then each
@@ -211,9 +242,15 @@ pub(crate) fn density_pressure(
 }
 
 /// The acceleration of fluid particle `i` due to boundary particle `b`: pressure,
-/// `−Ψ_b (p_i/ρ_i²) ∇W_ib` (Akinci 2012, eq. 10), and boundary viscosity,
+/// `−Ψ_b (p_i/ρ_i²) ∇W_ib` (Akinci 2012, eq. 10), artificial boundary viscosity,
 /// `−Ψ_b Π_ib ∇W_ib` with `Π_ib = −ν (v_ib·x_ib)/(|x_ib|² + 0.01h²)` for approaching pairs
-/// and `ν = α_b h c/(2ρ_i)` (Akinci 2012, eqs. 11–12). `None` outside the support.
+/// and `ν = α_b h c/(2ρ_i)` (Akinci 2012, eqs. 11–12), and where `ν_b > 0` the Newtonian
+/// boundary viscosity, `−Ψ_b Π^ν_ib ∇W_ib` with
+/// `Π^ν_ib = −2(d+2)ν_b (v_ib·x_ib)/(ρ_i (|x_ib|² + 0.01h²))` on every pair: the fluid pair
+/// term of [`newtonian_pi`] with `Ψ_b` for `m_j`, `ρ_i` for `ρ_j` and the boundary particle's
+/// no-slip velocity `ghost_b` ([`ghost_velocities`]) for `v_j`: the boundary particle stands
+/// for the fluid it displaces, as in Akinci's density. The term is central, and the body
+/// feels the opposite force. `None` outside the support.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn boundary_pair_acceleration(
@@ -224,6 +261,7 @@ pub(crate) fn boundary_pair_acceleration(
     pr_i: f32,
     xb: &Vector3<f32>,
     vb: &Vector3<f32>,
+    ghost_b: &Vector3<f32>,
     volume_b: f32,
 ) -> Option<Vector3<f32>> {
     let xib = xi - xb;
@@ -240,6 +278,10 @@ pub(crate) fn boundary_pair_acceleration(
             let nu = p.alpha_boundary * p.h * p.speed_of_sound / (2.0 * rho_i);
             s += psi * (-nu * vx / (r2 + p.viscosity_softening()));
         }
+    }
+    if p.nu_boundary > 0.0 {
+        let vx = (vi - ghost_b).dot(&xib);
+        s += psi * (-p.newtonian_boundary() * vx / (rho_i * (r2 + p.viscosity_softening())));
     }
     Some(grad * -s)
 }
@@ -295,6 +337,10 @@ fn pack_forces(
         .map(|(layer, cells)| layer.grid.count_points_in(cells))
         .sum();
     pk.boundary.start(n);
+    let ghosts = p.nu_boundary > 0.0;
+    if ghosts {
+        pk.ghost.start(n);
+    }
     let mut k = 0;
     for (layer, cells) in nb.boundary.iter().zip(&boundary_cells) {
         let at_rest = layer.v.is_empty();
@@ -309,11 +355,18 @@ fn pack_forces(
                 let psi = p.rest_density * layer.volume[b];
                 pk.boundary
                     .set(k, [xb.x, xb.y, xb.z, vb.x, vb.y, vb.z, psi]);
+                if ghosts {
+                    let g = layer.ghost[b];
+                    pk.ghost.set(k, [g.x, g.y, g.z]);
+                }
                 k += 1;
             }
         });
     }
     pk.boundary.finish(k);
+    if ghosts {
+        pk.ghost.finish(k);
+    }
     pk.cell = Some(cell);
 }
 
@@ -386,10 +439,11 @@ fn fluid_acceleration<const NEWTONIAN: bool>(
 }
 
 /// The boundary part of particle `i`'s acceleration over packed candidates: the lane form of
-/// [`boundary_pair_acceleration`], operation for operation.
+/// [`boundary_pair_acceleration`], operation for operation; its Newtonian term only with
+/// `NEWTONIAN`.
 #[inline]
 #[allow(clippy::too_many_arguments)]
-fn boundary_acceleration(
+fn boundary_acceleration<const NEWTONIAN: bool>(
     p: &Params,
     eps: f32,
     xi: &Vector3<f32>,
@@ -397,8 +451,10 @@ fn boundary_acceleration(
     rho_i: f32,
     pr_i: f32,
     pk: &Packed<7>,
+    ghost: &Packed<3>,
 ) -> Vector3<f32> {
     let nu = Lane::splat(p.alpha_boundary * p.h * p.speed_of_sound / (2.0 * rho_i));
+    let (newtonian, rho) = (Lane::splat(p.newtonian_boundary()), Lane::splat(rho_i));
     let (px, py, pz) = (Lane::splat(xi.x), Lane::splat(xi.y), Lane::splat(xi.z));
     let (vx_i, vy_i, vz_i) = (Lane::splat(vi.x), Lane::splat(vi.y), Lane::splat(vi.z));
     let (pr_i, eps) = (Lane::splat(pr_i), Lane::splat(eps));
@@ -412,13 +468,18 @@ fn boundary_acceleration(
         .zip(pk.col(4))
         .zip(pk.col(5))
         .zip(pk.col(6));
-    for ((((((&bx, &by), &bz), &bvx), &bvy), &bvz), &psi) in cols {
+    for (k, ((((((&bx, &by), &bz), &bvx), &bvy), &bvz), &psi)) in cols.enumerate() {
         let (dx, dy, dz) = (px - bx, py - by, pz - bz);
         let r2 = dx * dx + dy * dy + dz * dz;
         let g = p.kernel.grad_over_r_lanes(r2);
         let vx = (vx_i - bvx) * dx + (vy_i - bvy) * dy + (vz_i - bvz) * dz;
         let visc = psi * (-nu * vx / (r2 + eps));
-        let s = psi * pr_i + vx.simd_lt(Lane::ZERO).bitselect(visc, Lane::ZERO);
+        let mut s = psi * pr_i + vx.simd_lt(Lane::ZERO).bitselect(visc, Lane::ZERO);
+        if NEWTONIAN {
+            let (gx, gy, gz) = (ghost.col(0)[k], ghost.col(1)[k], ghost.col(2)[k]);
+            let vx = (vx_i - gx) * dx + (vy_i - gy) * dy + (vz_i - gz) * dz;
+            s += psi * (-newtonian * vx / (rho * (r2 + eps)));
+        }
         ax += dx * g * -s;
         ay += dy * g * -s;
         az += dz * g * -s;
@@ -473,7 +534,12 @@ pub(crate) fn accelerations(
                         fluid_acceleration::<false>(p, visc, eps, &xi, &vi, rho_i, pr_i, &pk.fluid)
                     };
                     if !pk.boundary.is_empty() {
-                        a += boundary_acceleration(p, eps, &xi, &vi, rho_i, pr_i, &pk.boundary);
+                        let (bk, gk) = (&pk.boundary, &pk.ghost);
+                        a += if p.nu_boundary > 0.0 {
+                            boundary_acceleration::<true>(p, eps, &xi, &vi, rho_i, pr_i, bk, gk)
+                        } else {
+                            boundary_acceleration::<false>(p, eps, &xi, &vi, rho_i, pr_i, bk, gk)
+                        };
                     }
                     *acc = a + p.gravity;
                     a2_max = a2_max.max(acc.norm_squared());
@@ -486,8 +552,60 @@ pub(crate) fn accelerations(
     (a2.sqrt(), v2.sqrt())
 }
 
+/// The no-slip velocity of each boundary particle of a layer, for the Newtonian boundary
+/// viscosity (the module's notes): `2v_b − ṽ_b` with `ṽ_b = Σ_j v_j W_bj / Σ_j W_bj` the
+/// fluid's velocity interpolated at the particle, or `v_b` with no fluid within `h` (Adami,
+/// Hu & Adams 2012, eqs. 22–23).
+///
+/// `layer_v` is empty for a layer at rest. Each boundary particle gathers over its own fluid
+/// neighbours and writes only its own entry.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn ghost_velocities(
+    p: &Params,
+    fluid_grid: &Grid,
+    x: &[Vector3<f32>],
+    v: &[Vector3<f32>],
+    layer_grid: &Grid,
+    layer_x: &[Vector3<f32>],
+    layer_v: &[Vector3<f32>],
+    ghosts: &mut Vec<Vector3<f32>>,
+) {
+    ghosts.resize(layer_x.len(), Vector3::zeros());
+    ghosts
+        .par_chunks_mut(MIN_CHUNK)
+        .enumerate()
+        .for_each(|(chunk, ghosts)| {
+            let mut cells = layer_grid.walk_cells();
+            let mut cached: Option<(usize, CellBlock)> = None;
+            for (k, ghost) in ghosts.iter_mut().enumerate() {
+                let b = chunk * MIN_CHUNK + k;
+                let cell = cells.cell_of(b);
+                let block = match cached {
+                    Some((c, block)) if c == cell => block,
+                    _ => {
+                        let block = fluid_grid.cells_around(layer_grid.coord(cell));
+                        cached = Some((cell, block));
+                        block
+                    }
+                };
+                let (xb, vb) = (layer_x[b], layer_v.get(b).copied().unwrap_or_default());
+                let (mut sw, mut swv) = (0.0_f32, Vector3::zeros());
+                fluid_grid.for_each_point_in(&block, |j| {
+                    let r2 = (x[j] - xb).norm_squared();
+                    if r2 < p.h2 {
+                        let w = p.kernel.w(r2.sqrt());
+                        sw += w;
+                        swv += v[j] * w;
+                    }
+                });
+                *ghost = if sw > 0.0 { vb * 2.0 - swv / sw } else { vb };
+            }
+        });
+}
+
 /// The force on each boundary particle of the moving layer: the negated sum, over its fluid
-/// neighbours `i`, of `m_i` times the acceleration that particle received from it.
+/// neighbours `i`, of `m_i` times the acceleration that particle received from it
+/// (`boundary_ghost` is empty where `ν_b = 0`).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn boundary_reactions(
     p: &Params,
@@ -499,6 +617,7 @@ pub(crate) fn boundary_reactions(
     pressure_term: &[f32],
     boundary_x: &[Vector3<f32>],
     boundary_v: &[Vector3<f32>],
+    boundary_ghost: &[Vector3<f32>],
     boundary_volume: &[f32],
     forces: &mut [Vector3<f32>],
 ) {
@@ -530,6 +649,7 @@ pub(crate) fn boundary_reactions(
                         pressure_term[i],
                         &boundary_x[b],
                         &boundary_v[b],
+                        boundary_ghost.get(b).unwrap_or(&boundary_v[b]),
                         boundary_volume[b],
                     ) {
                         f -= a * p.mass;

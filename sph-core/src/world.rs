@@ -92,6 +92,9 @@ pub struct World {
     grid: Grid,
     /// The DFSPH solver's per-particle arrays; empty with WCSPH.
     solve: dfsph::Scratch,
+    /// Each boundary layer's no-slip velocities at the step's start
+    /// ([`wcsph::ghost_velocities`]); empty without the Newtonian boundary viscosity.
+    ghosts: [Vec<Vector3<f32>>; 2],
     /// Whether `solve.projected` holds the velocities the particles moved with over the last
     /// step (after a DFSPH step; see [`World::step_velocities`]).
     displaced: bool,
@@ -409,13 +412,13 @@ impl World {
         if let Some(bound) = config.viscous_step_bound()
             && bound < config.dt_min
         {
+            let (field, nu) = config.binding_viscosity();
             return Err(ConfigError::new(
-                "kinematic_viscosity",
+                field,
                 format!(
-                    "{} m²/s needs steps of at most {bound:.3e} s for particles {d} m across \
+                    "{nu} m²/s needs steps of at most {bound:.3e} s for particles {d} m across \
                      ({VISCOUS_STEP}·d²/ν), below the least step, {} s: lower it below {:.3e} \
                      m²/s or use larger particles",
-                    config.kinematic_viscosity,
                     config.dt_min,
                     VISCOUS_STEP * d * d / config.dt_min
                 ),
@@ -453,6 +456,7 @@ impl World {
             speed_of_sound,
             alpha: config.viscosity,
             nu: config.kinematic_viscosity,
+            nu_boundary: config.boundary_kinematic_viscosity,
             alpha_boundary: config.boundary_viscosity,
             gravity,
         };
@@ -494,6 +498,7 @@ impl World {
             boundary,
             grid: Grid::new(h),
             solve: dfsph::Scratch::default(),
+            ghosts: Default::default(),
             displaced: false,
             time: 0.0,
             steps: 0,
@@ -772,7 +777,8 @@ impl World {
     /// The WCSPH step: density and pressure, accelerations, CFL step, symplectic Euler.
     fn wcsph_step(&mut self, times: &mut PhaseTimes) -> Result<StepInfo, StepError> {
         let t0 = Instant::now();
-        let nb = neighbourhood(&self.grid, &self.boundary);
+        self.update_ghosts();
+        let nb = neighbourhood(&self.grid, &self.boundary, &self.ghosts);
         wcsph::density_pressure(
             &self.params,
             &nb,
@@ -803,6 +809,7 @@ impl World {
                 &self.velocities,
                 &self.densities,
                 &self.pressure_terms,
+                &self.ghosts[Boundary::MOVING],
             );
         }
         let t2 = Instant::now();
@@ -837,8 +844,9 @@ impl World {
         times: &mut PhaseTimes,
     ) -> Result<StepInfo, StepError> {
         let t0 = Instant::now();
+        self.update_ghosts();
         let p = &self.params;
-        let nb = neighbourhood(&self.grid, &self.boundary);
+        let nb = neighbourhood(&self.grid, &self.boundary, &self.ghosts);
         dfsph::density_geometry(
             p,
             &nb,
@@ -933,6 +941,7 @@ impl World {
                 start_velocity,
                 &self.densities,
                 pressure,
+                &self.ghosts[Boundary::MOVING],
             );
         }
         let t2 = Instant::now();
@@ -948,6 +957,26 @@ impl World {
             density_iterations,
             times: PhaseTimes::default(),
         })
+    }
+
+    /// Each boundary layer's no-slip velocities from the fluid's current positions and
+    /// velocities, where the Newtonian boundary viscosity needs them.
+    fn update_ghosts(&mut self) {
+        if self.params.nu_boundary <= 0.0 {
+            return;
+        }
+        for (k, layer) in self.boundary.layers().iter().enumerate() {
+            wcsph::ghost_velocities(
+                &self.params,
+                &self.grid,
+                &self.positions,
+                &self.velocities,
+                layer.grid(),
+                layer.positions(),
+                layer.velocities(),
+                &mut self.ghosts[k],
+            );
+        }
     }
 
     /// Fails the step if a density is not finite or exceeds the configured bound; returns the
@@ -1165,13 +1194,18 @@ impl World {
 }
 
 /// The grids a step's passes read.
-fn neighbourhood<'a>(grid: &'a Grid, boundary: &'a Boundary) -> Neighbourhood<'a> {
+fn neighbourhood<'a>(
+    grid: &'a Grid,
+    boundary: &'a Boundary,
+    ghosts: &'a [Vec<Vector3<f32>>; 2],
+) -> Neighbourhood<'a> {
     let layers = boundary.layers();
     let layer = |k: usize| BoundaryLayer {
         grid: layers[k].grid(),
         x: layers[k].positions(),
         v: layers[k].velocities(),
         volume: layers[k].volumes(),
+        ghost: &ghosts[k],
     };
     Neighbourhood {
         fluid: grid,
@@ -1181,7 +1215,9 @@ fn neighbourhood<'a>(grid: &'a Grid, boundary: &'a Boundary) -> Neighbourhood<'a
 
 /// The fluid's pressure and friction forces on the movable bodies' particles
 /// ([`wcsph::boundary_reactions`]), from the fluid at positions `x` and velocities `v` with
-/// pressure terms `pressure`, into the moving layer's force column.
+/// pressure terms `pressure`, into the moving layer's force column (`ghost`: its no-slip
+/// velocities, empty without the Newtonian boundary viscosity).
+#[allow(clippy::too_many_arguments)]
 fn react_on_bodies(
     p: &Params,
     fluid_grid: &Grid,
@@ -1190,10 +1226,11 @@ fn react_on_bodies(
     v: &[Vector3<f32>],
     density: &[f32],
     pressure: &[f32],
+    ghost: &[Vector3<f32>],
 ) {
     let (grid, bx, bv, bvol, forces) = boundary.layer_mut(Boundary::MOVING).reaction_parts();
     wcsph::boundary_reactions(
-        p, grid, fluid_grid, x, v, density, pressure, bx, bv, bvol, forces,
+        p, grid, fluid_grid, x, v, density, pressure, bx, bv, ghost, bvol, forces,
     );
 }
 
@@ -1353,11 +1390,13 @@ mod tests {
     }
 
     /// A block of fluid jittered by up to ±0.15h, so that pair distances take every value,
-    /// against the walls, with a moving body in it; with kinematic viscosity `nu`.
-    fn disordered_world(nu: f32) -> World {
+    /// against the walls, with a moving body in it; with kinematic viscosities `nu` (fluid)
+    /// and `nu_b` (boundary).
+    fn disordered_world(nu: f32, nu_b: f32) -> World {
         let mut config = Config::new(0.02, Aabb::new([0.0; 3], [0.5, 0.4, 0.3]));
         config.speed_of_sound = Some(20.0);
         config.kinematic_viscosity = nu;
+        config.boundary_kinematic_viscosity = nu_b;
         // Jitter packs some pairs closely: this world tests the passes, not the physics.
         config.max_density_error = 2.0;
         let mut positions = sample_block([0.0; 3], [0.3, 0.3, 0.3], 0.02);
@@ -1381,23 +1420,25 @@ mod tests {
             *v = Vector3::new(-0.5, 0.2, 0.0);
         }
         world.refresh_boundary();
+        world.update_ghosts();
         world
     }
 
     /// The packed, lane-wise density and force passes against a brute-force sum over every
     /// pair, written from the formulas: equal to `f32` round-off. Without and with the
-    /// Newtonian viscosity (`ν = 0.2` m²/s: its term 10% off fails the comparison).
+    /// Newtonian viscosities (`ν = 0.2` and `ν_b = 0.3` m²/s: either term 10% off fails the
+    /// comparison).
     #[test]
     fn packed_passes_match_brute_force() {
-        for nu in [0.0, 0.2] {
-            packed_passes_match_brute_force_with(nu);
+        for (nu, nu_b) in [(0.0, 0.0), (0.2, 0.3)] {
+            packed_passes_match_brute_force_with(nu, nu_b);
         }
     }
 
-    fn packed_passes_match_brute_force_with(nu: f32) {
-        let w = disordered_world(nu);
+    fn packed_passes_match_brute_force_with(nu: f32, nu_b: f32) {
+        let w = disordered_world(nu, nu_b);
         let n = w.positions.len();
-        let nb = neighbourhood(&w.grid, &w.boundary);
+        let nb = neighbourhood(&w.grid, &w.boundary, &w.ghosts);
         let (mut rho, mut pr) = (vec![0.0; n], vec![0.0; n]);
         wcsph::density_pressure(&w.params, &nb, &w.positions, &mut rho, &mut pr);
         let mut acc = vec![Vector3::zeros(); n];
@@ -1425,6 +1466,19 @@ mod tests {
             })
             .collect();
         let (x, v) = (&w.positions, &w.velocities);
+        // Adami et al. 2012, eqs. 22–23, over every fluid particle.
+        let ghosts: Vec<Vector3<f32>> = boundary
+            .iter()
+            .map(|(xb, vb, _)| {
+                let (mut sw, mut swv) = (0.0, Vector3::zeros());
+                for j in 0..n {
+                    let w_bj = k.w((x[j] - xb).norm());
+                    sw += w_bj;
+                    swv += v[j] * w_bj;
+                }
+                if sw > 0.0 { vb * 2.0 - swv / sw } else { *vb }
+            })
+            .collect();
         let mut checked_boundary = 0;
         for i in 0..n {
             let mut d = 0.0_f64;
@@ -1457,12 +1511,24 @@ mod tests {
                 s += -(p.newtonian() / (rho[i] + rho[j])) * vx / (r * r + p.viscosity_softening());
                 a -= (k.grad(&xij, r) * (p.mass * s)).cast::<f64>();
             }
-            for (xb, vb, vol) in &boundary {
-                if let Some(ab) =
-                    wcsph::boundary_pair_acceleration(p, &x[i], &v[i], rho[i], pr[i], xb, vb, *vol)
-                {
-                    a += ab.cast::<f64>();
+            // Akinci 2012, eqs. 10–12, and the Newtonian boundary term with `Ψ_b` for `m_j`,
+            // `ρ_i` for `ρ_j` and the no-slip velocity `2v_b − ṽ_b` for `v_j`.
+            let nu_art = p.alpha_boundary * p.h * p.speed_of_sound / (2.0 * rho[i]);
+            for ((xb, vb, vol), ghost) in boundary.iter().zip(&ghosts) {
+                let xib = x[i] - xb;
+                let r = xib.norm();
+                if r >= p.h {
+                    continue;
                 }
+                let psi = p.rest_density * vol;
+                let vx = (v[i] - vb).dot(&xib);
+                let mut s = pr[i];
+                if vx < 0.0 {
+                    s += -nu_art * vx / (r * r + p.viscosity_softening());
+                }
+                let vx = (v[i] - ghost).dot(&xib);
+                s += -10.0 * nu_b * vx / (rho[i] * (r * r + p.viscosity_softening()));
+                a -= (k.grad(&xib, r) * (psi * s)).cast::<f64>();
             }
             let err = (acc[i].cast::<f64>() - a).norm();
             assert!(
@@ -1483,7 +1549,7 @@ mod tests {
     /// pressure term arrive where its position does, in the order a plain grid lists.
     #[test]
     fn arrays_stay_aligned_through_the_sort() {
-        let mut w = disordered_world(0.0);
+        let mut w = disordered_world(0.0, 0.0);
         w.step().unwrap();
         // Moved by the step's integration after its re-sort? Make sure of disorder.
         w.positions.reverse();
@@ -1586,9 +1652,9 @@ mod tests {
     }
 
     fn dfsph_world_with(nu: f32) -> (World, Vec<f32>, dfsph::Scratch) {
-        let w = disordered_world(nu);
+        let w = disordered_world(nu, 1.5 * nu);
         let n = w.positions.len();
-        let nb = neighbourhood(&w.grid, &w.boundary);
+        let nb = neighbourhood(&w.grid, &w.boundary, &w.ghosts);
         let mut rho = vec![0.0; n];
         let mut s = dfsph::Scratch::default();
         s.resize(n);
@@ -1639,7 +1705,7 @@ mod tests {
     /// DFSPH's force pass, with the fluid pairs taken from its neighbour lists, against the
     /// grid's lane pass over every candidate (itself checked against brute force above):
     /// pressure terms and viscosities, with the disordered world's approaching and receding
-    /// pairs, equal to `f32` round-off; without and with the Newtonian viscosity.
+    /// pairs, equal to `f32` round-off; without and with the Newtonian viscosities.
     #[test]
     fn dfsph_force_pass_over_the_lists_matches_the_grid_pass() {
         for nu in [0.0, 0.2] {
@@ -1651,7 +1717,7 @@ mod tests {
         let (w, rho, s) = dfsph_world_with(nu);
         let n = w.positions.len();
         let pr: Vec<f32> = (0..n).map(|i| 1e-3 * ((i * 7919) % 13) as f32).collect();
-        let nb = neighbourhood(&w.grid, &w.boundary);
+        let nb = neighbourhood(&w.grid, &w.boundary, &w.ghosts);
         let (x, v) = (&w.positions, &w.velocities);
         let mut grid = vec![Vector3::zeros(); n];
         wcsph::accelerations(&w.params, &nb, x, v, &rho, &pr, true, &mut grid);

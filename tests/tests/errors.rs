@@ -53,6 +53,13 @@ fn invalid_configurations_name_the_field() {
             }),
             "kinematic_viscosity"
         );
+        assert_eq!(
+            field_of(Config {
+                boundary_kinematic_viscosity: nu,
+                ..base()
+            }),
+            "boundary_kinematic_viscosity"
+        );
     }
     // Values each of which once passed validation and failed at the first step on a
     // non-finite velocity that named no setting, or hung finding the walls' rest distance.
