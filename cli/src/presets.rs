@@ -95,6 +95,7 @@ fn simulation(r: f32, gravity: f32, duration: f64) -> Simulation {
         gravity: [0.0, -gravity, 0.0],
         viscosity: 0.02,
         kinematic_viscosity: None,
+        boundary_kinematic_viscosity: None,
         boundary_viscosity: None,
         speed_of_sound: None,
         duration,

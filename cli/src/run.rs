@@ -337,13 +337,16 @@ pub fn run(mut opts: RunOptions) -> Result<Outcome> {
     if !opts.quiet {
         let bodies = sim.coupling.bodies().len();
         let config = sim.fluid.config();
-        let nu = config.kinematic_viscosity;
+        let (nu, nu_b) = (
+            config.kinematic_viscosity,
+            config.boundary_kinematic_viscosity,
+        );
         // The viscous bound on the step, when it binds before `dt_max`.
         let viscosity = match config.viscous_step_bound() {
             Some(bound) if bound < config.dt_max => {
-                format!(", ν = {nu} m²/s (steps ≤ {bound:.2e} s)")
+                format!(", ν = {nu}, ν_b = {nu_b} m²/s (steps ≤ {bound:.2e} s)")
             }
-            Some(_) => format!(", ν = {nu} m²/s"),
+            Some(_) => format!(", ν = {nu}, ν_b = {nu_b} m²/s"),
             None => String::new(),
         };
         say!(

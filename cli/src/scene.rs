@@ -42,6 +42,8 @@ pub struct Simulation {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub kinematic_viscosity: Option<f32>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub boundary_kinematic_viscosity: Option<f32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub boundary_viscosity: Option<f32>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed_of_sound: Option<f32>,
@@ -389,6 +391,9 @@ impl Scene {
         if let Some(nu) = s.kinematic_viscosity {
             config.kinematic_viscosity = nu;
         }
+        if let Some(nu) = s.boundary_kinematic_viscosity {
+            config.boundary_kinematic_viscosity = nu;
+        }
         if let Some(b) = s.boundary_viscosity {
             config.boundary_viscosity = b;
         }
@@ -512,6 +517,7 @@ pub fn config_key(field: &str) -> String {
         "gravity",
         "viscosity",
         "kinematic_viscosity",
+        "boundary_kinematic_viscosity",
         "boundary_viscosity",
         "speed_of_sound",
     ];

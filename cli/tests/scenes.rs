@@ -293,6 +293,12 @@ fn bad_scene_files_name_the_key_and_line() {
             Some(5),
         ),
         (
+            "a negative boundary kinematic viscosity",
+            "duration = 0.2",
+            &["duration = 0.2\nboundary_kinematic_viscosity = -1e-3"],
+            Some(5),
+        ),
+        (
             "a duration shorter than one frame",
             "duration = 0.2",
             &["duration = 0.001"],
@@ -837,22 +843,26 @@ fn ctrl_c_writes_a_checkpoint_that_resumes() {
 #[test]
 fn damaged_checkpoints_are_refused() {
     let bad = temp("bad.ckpt");
-    std::fs::write(&bad, b"SPHCKPT2 but then nothing sensible").unwrap();
+    std::fs::write(&bad, b"SPHCKPT3 but then nothing sensible").unwrap();
     let o = sph().args(["run", "--resume"]).arg(&bad).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("bad.ckpt"), "{err}");
-    // A checkpoint of the format before `kinematic_viscosity` is refused by its format, not
-    // decoded with its fields out of place.
+    // Checkpoints of the formats before `kinematic_viscosity` and before
+    // `boundary_kinematic_viscosity` are refused by their format, not decoded with their
+    // fields out of place.
     let old = temp("old.ckpt");
-    std::fs::write(&old, b"SPHCKPT1 and then a payload of format 1").unwrap();
-    let o = sph().args(["run", "--resume"]).arg(&old).output().unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        err.contains("old.ckpt") && err.contains("format 1"),
-        "{err}"
-    );
+    for format in ['1', '2'] {
+        let bytes = format!("SPHCKPT{format} and then a payload of format {format}");
+        std::fs::write(&old, bytes).unwrap();
+        let o = sph().args(["run", "--resume"]).arg(&old).output().unwrap();
+        assert_eq!(o.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("old.ckpt") && err.contains(&format!("format {format}")),
+            "{err}"
+        );
+    }
     let o = sph()
         .args(["run", "--resume"])
         .arg(&bad)
