@@ -104,6 +104,7 @@ pub fn frame_of(
             .fold(0.0, f64::max),
         projection_iterations: fluid.iter().map(|s| s.projection_iterations as u64).sum(),
         density_iterations: fluid.iter().map(|s| s.density_iterations as u64).sum(),
+        viscosity_iterations: fluid.iter().map(|s| s.viscosity_iterations as u64).sum(),
         fluid_count: world.positions().len() as u64,
         phase_ms: PhaseMs {
             neighbours: total(|s| s.times.neighbours),

@@ -342,8 +342,9 @@ pub fn run(mut opts: RunOptions) -> Result<Outcome> {
             config.boundary_kinematic_viscosity,
         );
         // The viscous bound on the step, when it binds before `dt_max`.
+        let explicit = config.solver == sph_core::Solver::Wcsph;
         let viscosity = match config.viscous_step_bound() {
-            Some(bound) if bound < config.dt_max => {
+            Some(bound) if bound < config.dt_max && explicit => {
                 format!(", ν = {nu}, ν_b = {nu_b} m²/s (steps ≤ {bound:.2e} s)")
             }
             Some(_) => format!(", ν = {nu}, ν_b = {nu_b} m²/s"),

@@ -94,6 +94,8 @@ pub const STATS_SCHEMA: &str = r#"{
       "description": "CG updates of DFSPH's velocity projection in the frame (0 with WCSPH)"},
     "density_iterations": {"type": "integer",
       "description": "CG updates of DFSPH's density solve in the frame (0 with WCSPH)"},
+    "viscosity_iterations": {"type": "integer",
+      "description": "CG updates of DFSPH's implicit Newtonian viscosity in the frame (0 with WCSPH or without it)"},
     "fluid_count": {"type": "integer"},
     "diffuse": {"type": "object", "properties": {
       "spray": {"type": "integer"}, "foam": {"type": "integer"}, "bubble": {"type": "integer"}}},

@@ -239,6 +239,9 @@ pub struct FrameStats {
     /// Conjugate-gradient updates of DFSPH's density solve over the frame's steps.
     #[serde(default)]
     pub density_iterations: u64,
+    /// Conjugate-gradient updates of DFSPH's implicit viscosity over the frame's steps.
+    #[serde(default)]
+    pub viscosity_iterations: u64,
     /// Fluid particles.
     pub fluid_count: u64,
     /// Live diffuse particles by kind.

@@ -96,6 +96,7 @@ fn frame(k: usize) -> Frame {
             max_density_error: 0.012,
             projection_iterations: 12 + k as u64,
             density_iterations: 9,
+            viscosity_iterations: 4,
             fluid_count: n as u64,
             diffuse: DiffuseCounts {
                 spray: 14,

@@ -102,13 +102,13 @@ pub struct Config {
     /// numerical losses do, though even it changes a small sloshing wave's period (the
     /// README's validation table).
     ///
-    /// The step obeys the explicit term's stability bound `Δt ≤ 0.05·d²/ν`
-    /// ([`crate::VISCOUS_STEP`]), so large values cost steps (0.05 ms at `d` = 1 cm and `ν` =
-    /// 0.1 m²/s), and a `ν` whose bound falls below `dt_min` is refused. With DFSPH such short
-    /// steps are a hazard: its density solve removes a density error within one step, with a
-    /// velocity of that error over `Δt`, so the first step of a block at rest reached 1.8 m/s
-    /// at `Δt` = 5·10⁻⁵ s and 18 m/s at 5·10⁻⁶ s (WCSPH: 2 mm/s and less); prefer WCSPH for
-    /// very viscous fluids.
+    /// WCSPH applies the term explicitly, so its step obeys the stability bound
+    /// `Δt ≤ 0.05·d²/ν` ([`crate::VISCOUS_STEP`]): large values cost steps (0.05 ms at `d` =
+    /// 1 cm and `ν` = 0.1 m²/s), and a `ν` whose bound falls below `dt_min` is refused. DFSPH
+    /// solves it implicitly (Weiler et al. 2018, [`crate::dfsph`]), at any step: use DFSPH for
+    /// very viscous fluids. Its backward Euler decays a flow whose viscous time `L²/ν` is
+    /// shorter than the step more slowly than the exact flow would (a mode of rate `λ` by
+    /// `1/(1 + λΔt)` a step instead of `exp(−λΔt)`).
     ///
     /// How exact it is: against the exact Laplacian of divergence-free fields on a cubic
     /// lattice it gives 0.70 (shear along an axis) to 1.43 times (shear along a diagonal,
@@ -127,8 +127,8 @@ pub struct Config {
     /// walls the fluid slides along; [`Config::boundary_viscosity`]'s artificial term is
     /// added to it, so set that to 0 for a wall whose friction is `ν_b`'s alone. How exact
     /// it is (the square duct of `tests/tests/duct_decay.rs`) is in the README's validation
-    /// table ([`crate::wcsph`] gives the formula). The step obeys the same bound as `ν`'s,
-    /// with the larger of the two.
+    /// table ([`crate::wcsph`] gives the formula). WCSPH's step obeys the same bound as `ν`'s,
+    /// with the larger of the two; DFSPH solves both implicitly.
     #[serde(default)]
     pub boundary_kinematic_viscosity: f32,
     /// Artificial viscosity `α_b` between fluid and boundary particles (Akinci et al. 2012,
@@ -207,8 +207,9 @@ impl Config {
         }
     }
 
-    /// The Newtonian viscosity's bound on the step, `VISCOUS_STEP·d²/ν` with `d = 2r` and the
-    /// larger of `ν` and `ν_b` ([`crate::VISCOUS_STEP`]); `None` without either.
+    /// The explicit Newtonian viscosity's bound on the step, `VISCOUS_STEP·d²/ν` with
+    /// `d = 2r` and the larger of `ν` and `ν_b` ([`crate::VISCOUS_STEP`]); `None` without
+    /// either. WCSPH's steps obey it; DFSPH, which solves the viscosity implicitly, does not.
     pub fn viscous_step_bound(&self) -> Option<f32> {
         let nu = self
             .kinematic_viscosity

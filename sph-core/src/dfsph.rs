@@ -56,7 +56,13 @@
 //! - *Step bound* `Δt ≤` [`STEP_BOUND`]`·√(d/|g|)` besides the CFL condition without the
 //!   speed of sound: the column passes every check at 2.78 ms (`d` = 1 cm) and at 4.17 ms
 //!   (`d` = 2.5 cm), and fails at 3.33 ms and 5.0 ms; 0.09 lies between at both spacings.
-//! - Viscosity and wall friction are WCSPH's own (the same force pass), with the same `ν`.
+//! - The artificial viscosity and wall friction are WCSPH's own (the same force pass). The
+//!   Newtonian viscosity, fluid and boundary, is WCSPH's Laplacian too, but solved
+//!   implicitly after the force pass (`viscosity_solve`), so that it sets no bound on the
+//!   step: with an explicit term, the short steps a viscous fluid needs turn DFSPH's density
+//!   errors into spurious speeds (the density solve removes an error within one step, with
+//!   a velocity of that error over `Δt`: a block at rest reached 1.8 m/s in its first step at
+//!   `Δt` = 5·10⁻⁵ s and 18 m/s at 5·10⁻⁶ s, 2026-12-17).
 //!
 //! Each step builds per-particle lists of fluid neighbours with their `∇W_ij`, so the
 //! solves' two gathers per iteration read one index and one stored gradient per neighbour
@@ -171,6 +177,73 @@ pub(crate) struct Scratch {
     lists: Vec<ChunkList>,
     /// The fluid's positions and indices in grid order, for the density pass's packing.
     columns: GridColumns<4>,
+    /// The implicit viscosity's arrays; empty without a Newtonian viscosity.
+    pub viscous: ViscousScratch,
+}
+
+/// The implicit viscosity solve's per-particle arrays ([`viscosity_solve`]).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct ViscousScratch {
+    /// The solution: the velocities at which the step's viscous forces act.
+    pub solution: Vec<Vector3<f32>>,
+    residual: Vec<Vector3<f32>>,
+    direction: Vec<Vector3<f32>>,
+    product: Vec<Vector3<f32>>,
+    /// The inverse of each particle's 3 × 3 diagonal block of the system.
+    inverse: Vec<Sym3>,
+    /// The boundary's part: `M_i = Σ_b c_ib ∇W_ib x_ibᵀ` and `q_i = Σ_b c_ib (g_b·x_ib) ∇W_ib`.
+    wall: Vec<(Sym3, Vector3<f32>)>,
+}
+
+/// A symmetric 3 × 3 matrix: `xx, yy, zz, xy, xz, yz`.
+#[derive(Clone, Copy, Debug, Default)]
+struct Sym3([f32; 6]);
+
+impl Sym3 {
+    const IDENTITY: Sym3 = Sym3([1.0, 1.0, 1.0, 0.0, 0.0, 0.0]);
+
+    /// `c·a bᵀ` for parallel `a` and `b` (symmetric then): `∇W_ij x_ijᵀ`.
+    #[inline(always)]
+    fn outer(c: f32, a: &Vector3<f32>, b: &Vector3<f32>) -> Sym3 {
+        Sym3([
+            c * a.x * b.x,
+            c * a.y * b.y,
+            c * a.z * b.z,
+            c * a.x * b.y,
+            c * a.x * b.z,
+            c * a.y * b.z,
+        ])
+    }
+
+    #[inline(always)]
+    fn add(&mut self, o: &Sym3, scale: f32) {
+        for (a, b) in self.0.iter_mut().zip(&o.0) {
+            *a += scale * b;
+        }
+    }
+
+    #[inline(always)]
+    fn mul(&self, v: &Vector3<f32>) -> Vector3<f32> {
+        let [xx, yy, zz, xy, xz, yz] = self.0;
+        Vector3::new(
+            xx * v.x + xy * v.y + xz * v.z,
+            xy * v.x + yy * v.y + yz * v.z,
+            xz * v.x + yz * v.y + zz * v.z,
+        )
+    }
+
+    /// The inverse by cofactors, in `f64`; the identity for a singular matrix (which an SPD
+    /// diagonal block `I + …` never is).
+    fn inverse(&self) -> Sym3 {
+        let [xx, yy, zz, xy, xz, yz] = self.0.map(f64::from);
+        let (cxx, cyy, czz) = (yy * zz - yz * yz, xx * zz - xz * xz, xx * yy - xy * xy);
+        let (cxy, cxz, cyz) = (xz * yz - xy * zz, xy * yz - xz * yy, xy * xz - xx * yz);
+        let det = xx * cxx + xy * cxy + xz * cxz;
+        if !(det.is_finite() && det > 0.0) {
+            return Sym3::IDENTITY;
+        }
+        Sym3([cxx, cyy, czz, cxy, cxz, cyz].map(|c| (c / det) as f32))
+    }
 }
 
 impl Scratch {
@@ -188,16 +261,32 @@ impl Scratch {
             .resize_with(n.div_ceil(CHUNK), ChunkList::default);
     }
 
+    /// Sizes the implicit viscosity's arrays for `n` fluid particles, with the boundary's
+    /// part where `walls`.
+    pub fn resize_viscous(&mut self, n: usize, walls: bool) {
+        let v = &mut self.viscous;
+        v.solution.resize(n, Vector3::zeros());
+        v.residual.resize(n, Vector3::zeros());
+        v.direction.resize(n, Vector3::zeros());
+        v.product.resize(n, Vector3::zeros());
+        v.inverse.resize(n, Sym3::default());
+        v.wall.resize(if walls { n } else { 0 }, Default::default());
+    }
+
     /// The pressure `k` the bodies feel over the step, the projection's total `pressure`
     /// plus the kept share of the density solve's, and the step's start velocities, at
-    /// which the force pass applied the wall friction.
-    pub fn body_pressure(&mut self, pressure: &[f32]) -> (&[f32], &[Vector3<f32>]) {
+    /// which the force pass applied the wall friction, and the implicit viscosity's solution
+    /// (empty without it), at which the viscous solve applied the Newtonian wall term.
+    pub fn body_pressure(
+        &mut self,
+        pressure: &[f32],
+    ) -> (&[f32], &[Vector3<f32>], &[Vector3<f32>]) {
         self.residual
             .par_iter_mut()
             .zip(pressure.par_iter().zip(self.drift.par_iter()))
             .with_min_len(MIN_CHUNK)
             .for_each(|(out, (k, d))| *out = k + DRIFT_KEPT * d);
-        (&self.residual, &self.start_velocity)
+        (&self.residual, &self.start_velocity, &self.viscous.solution)
     }
 }
 
@@ -549,6 +638,263 @@ fn fluid_forces<const NEWTONIAN: bool>(
                 *out += Vector3::from(f);
             }
         });
+}
+
+/// The relative residual `‖b − A u‖/‖b‖` at which the implicit viscosity solve stops
+/// (`viscosity_solve`). **\[choice\]** 10⁻³: the solution only sets the velocities at
+/// which the viscous forces act, applied afterwards in the explicit form, so what remains of
+/// the residual changes how implicit the step is, not the momentum it conserves.
+pub const VISCOSITY_TOLERANCE: f32 = 1e-3;
+
+/// The fluid pairs' Newtonian term at particle `i` (the `k`-th of its chunk's `list`) for
+/// the velocities `u`: `Σ_j c_ij ((u_i − u_j)·x_ij) ∇W_ij` with
+/// `c_ij = 4(d+2)ν m/((ρ_i + ρ_j)(|x_ij|² + 0.01h²))`, the acceleration of
+/// [`wcsph::newtonian_pi`] over the stored `∇W_ij`; and its diagonal block
+/// `Σ_j c_ij ∇W_ij x_ijᵀ` where `BLOCK`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn viscous_sum<const BLOCK: bool>(
+    p: &Params,
+    list: &ChunkList,
+    i: usize,
+    k: usize,
+    x: &[Vector3<f32>],
+    density: &[f32],
+    u: &[Vector3<f32>],
+    block: &mut Sym3,
+) -> Vector3<f32> {
+    let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
+    let (xi, ui, rho_i) = (x[i], u[i], density[i]);
+    let (scale, eps) = (p.mass * p.newtonian(), p.viscosity_softening());
+    let mut f = Vector3::zeros();
+    for (&j, g) in list.j[a..b].iter().zip(&list.grad[a..b]) {
+        let j = j as usize;
+        let d = xi - x[j];
+        let c = scale / ((rho_i + density[j]) * (d.norm_squared() + eps));
+        let g = Vector3::from(*g);
+        f += g * (c * (ui - u[j]).dot(&d));
+        if BLOCK {
+            block.add(&Sym3::outer(c, &g, &d), 1.0);
+        }
+    }
+    f
+}
+
+/// The boundary's part of the implicit viscosity, for each fluid particle `i`:
+/// `M_i = Σ_b c_ib ∇W_ib x_ibᵀ` and `q_i = Σ_b c_ib (g_b·x_ib) ∇W_ib` with
+/// `c_ib = 2(d+2)ν_b Ψ_b/(ρ_i (|x_ib|² + 0.01h²))` and `g_b` the boundary particle's no-slip
+/// velocity, so that the Newtonian boundary acceleration of
+/// [`wcsph::boundary_pair_acceleration`] at velocity `v_i` is `M_i v_i − q_i`. Constant
+/// through the solve: the no-slip velocities are the step's start's.
+pub(crate) fn viscous_walls(
+    p: &Params,
+    nb: &Neighbourhood,
+    x: &[Vector3<f32>],
+    density: &[f32],
+    s: &mut Scratch,
+) {
+    let (eps, scale) = (p.viscosity_softening(), p.newtonian_boundary());
+    s.viscous
+        .wall
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .for_each(|(chunk, wall)| {
+            let mut cells = nb.fluid.walk_cells();
+            let mut cached: Option<(usize, [crate::CellBlock; 2])> = None;
+            for (k, out) in wall.iter_mut().enumerate() {
+                let i = chunk * CHUNK + k;
+                let cell = cells.cell_of(i);
+                let blocks = match cached {
+                    Some((c, blocks)) if c == cell => blocks,
+                    _ => {
+                        let coord = nb.fluid.coord(cell);
+                        let blocks = nb.boundary.each_ref().map(|l| l.grid.cells_around(coord));
+                        cached = Some((cell, blocks));
+                        blocks
+                    }
+                };
+                let (xi, rho_i) = (x[i], density[i]);
+                let (mut m, mut q) = (Sym3::default(), Vector3::zeros());
+                for (layer, block) in nb.boundary.iter().zip(&blocks) {
+                    layer.grid.for_each_point_in(block, |b| {
+                        let d = xi - layer.x[b];
+                        let r2 = d.norm_squared();
+                        if r2 >= p.h2 {
+                            return;
+                        }
+                        let psi = p.rest_density * layer.volume[b];
+                        let c = psi * scale / (rho_i * (r2 + eps));
+                        let g = d * p.kernel.grad_over_r(r2.sqrt());
+                        m.add(&Sym3::outer(c, &g, &d), 1.0);
+                        q += g * (c * layer.ghost[b].dot(&d));
+                    });
+                }
+                *out = (m, q);
+            }
+        });
+}
+
+/// The Newtonian viscosity solved implicitly (Weiler, Koschier, Brand & Bender 2018, "A
+/// physically consistent implicit viscosity solver for SPH fluids", whose Laplacian is this
+/// crate's, [`wcsph`]'s notes): the velocities `u` with `u = v* + Δt a(u)`, where `v*` are the
+/// velocities `v` after the step's other forces and `a` the Newtonian acceleration, fluid
+/// pairs and (with `walls`, from [`viscous_walls`]) boundary; backward Euler, stable at any
+/// step. The system `(I − Δt ∂a/∂u) u = v* − Δt q` is symmetric positive definite (each
+/// pair's block `c_ij ∇W_ij x_ijᵀ` is negative semi-definite and shared by `i` and `j`); it is
+/// solved by conjugate gradients preconditioned with the inverse of each particle's 3 × 3
+/// diagonal block (Weiler et al.'s choice), from `u = v*`, until
+/// `‖b − A u‖ ≤` [`VISCOSITY_TOLERANCE`]`·‖b‖` or after `max_iterations` updates.
+///
+/// **\[choice\]** The forces are then applied in the explicit form at the solution,
+/// `v = v* + Δt a(u)`, not as `v = u`: each pair's force stays equal, opposite and central
+/// however far the solve went, so linear and angular momentum are conserved as in the
+/// explicit term; with the solve converged the two are the same. `solution` keeps `u`, at
+/// which the bodies feel the walls' viscous reaction. Returns the number of updates.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn viscosity_solve(
+    p: &Params,
+    s: &mut Scratch,
+    x: &[Vector3<f32>],
+    density: &[f32],
+    v: &mut [Vector3<f32>],
+    walls: bool,
+    dt: f32,
+    max_iterations: u32,
+) -> u32 {
+    let Scratch { lists, viscous, .. } = s;
+    let ViscousScratch {
+        solution: u,
+        residual,
+        direction,
+        product,
+        inverse,
+        wall,
+    } = viscous;
+    let wall: &[(Sym3, Vector3<f32>)] = wall;
+    let lists: &[ChunkList] = lists;
+    // Sums per chunk, added in chunk order: the same whatever the threads.
+    let fold = |parts: Vec<[f64; 2]>| {
+        parts
+            .into_iter()
+            .fold([0.0; 2], |a, b| [a[0] + b[0], a[1] + b[1]])
+    };
+    // The diagonal blocks' inverses, r = b − A v*, z = P⁻¹r, d = z; ‖b‖², r·z.
+    let v_star: &[Vector3<f32>] = v;
+    let [b2, mut rz] = fold(
+        residual
+            .par_chunks_mut(CHUNK)
+            .zip(direction.par_chunks_mut(CHUNK))
+            .zip(inverse.par_chunks_mut(CHUNK))
+            .zip(u.par_chunks_mut(CHUNK))
+            .zip(lists.par_iter())
+            .enumerate()
+            .map(|(chunk, ((((r, d), inv), u), list))| {
+                let (mut b2, mut rz) = (0.0_f64, 0.0_f64);
+                for (k, (((r, d), inv), u)) in r.iter_mut().zip(d).zip(inv).zip(u).enumerate() {
+                    let i = chunk * CHUNK + k;
+                    let mut block = Sym3::default();
+                    let mut a = viscous_sum::<true>(p, list, i, k, x, density, v_star, &mut block);
+                    let mut b = v_star[i];
+                    if walls {
+                        let (m, q) = &wall[i];
+                        a += m.mul(&v_star[i]);
+                        block.add(m, 1.0);
+                        b -= q * dt;
+                    }
+                    // A = I − Δt ∂a/∂u.
+                    let mut diagonal = Sym3::IDENTITY;
+                    diagonal.add(&block, -dt);
+                    *inv = diagonal.inverse();
+                    *u = v_star[i];
+                    // r = b − A v* = b − v* + Δt a(v*).
+                    *r = b - v_star[i] + a * dt;
+                    *d = inv.mul(r);
+                    b2 += b.norm_squared() as f64;
+                    rz += r.dot(d) as f64;
+                }
+                [b2, rz]
+            })
+            .collect(),
+    );
+    let target = (VISCOSITY_TOLERANCE as f64).powi(2) * b2;
+    let mut r2 = f64::INFINITY;
+    let mut iterations = 0;
+    while iterations < max_iterations && rz > 0.0 && r2 > target {
+        // q = A d, with d·q.
+        let dir: &[Vector3<f32>] = direction;
+        let [dq, _] = fold(
+            product
+                .par_chunks_mut(CHUNK)
+                .zip(lists.par_iter())
+                .enumerate()
+                .map(|(chunk, (q, list))| {
+                    let mut dq = 0.0_f64;
+                    let mut unused = Sym3::default();
+                    for (k, q) in q.iter_mut().enumerate() {
+                        let i = chunk * CHUNK + k;
+                        let mut a =
+                            viscous_sum::<false>(p, list, i, k, x, density, dir, &mut unused);
+                        if walls {
+                            a += wall[i].0.mul(&dir[i]);
+                        }
+                        *q = dir[i] - a * dt;
+                        dq += dir[i].dot(q) as f64;
+                    }
+                    [dq, 0.0]
+                })
+                .collect(),
+        );
+        if dq <= 0.0 {
+            break;
+        }
+        let alpha = (rz / dq) as f32;
+        let (q, inv) = (&*product, &*inverse);
+        let [rz_next, r2_next] = fold(
+            u.par_chunks_mut(CHUNK)
+                .zip(residual.par_chunks_mut(CHUNK))
+                .enumerate()
+                .map(|(chunk, (u, r))| {
+                    let (mut rz, mut r2) = (0.0_f64, 0.0_f64);
+                    for (k, (u, r)) in u.iter_mut().zip(r).enumerate() {
+                        let i = chunk * CHUNK + k;
+                        *u += dir[i] * alpha;
+                        *r -= q[i] * alpha;
+                        rz += r.dot(&inv[i].mul(r)) as f64;
+                        r2 += r.norm_squared() as f64;
+                    }
+                    [rz, r2]
+                })
+                .collect(),
+        );
+        iterations += 1;
+        r2 = r2_next;
+        let beta = (rz_next / rz) as f32;
+        rz = rz_next;
+        let r: &[Vector3<f32>] = residual;
+        direction
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(MIN_CHUNK)
+            .for_each(|(i, d)| *d = inverse[i].mul(&r[i]) + *d * beta);
+    }
+    // v = v* + Δt a(u).
+    let u: &[Vector3<f32>] = u;
+    v.par_chunks_mut(CHUNK)
+        .zip(lists.par_iter())
+        .enumerate()
+        .for_each(|(chunk, (v, list))| {
+            let mut unused = Sym3::default();
+            for (k, v) in v.iter_mut().enumerate() {
+                let i = chunk * CHUNK + k;
+                let mut a = viscous_sum::<false>(p, list, i, k, x, density, u, &mut unused);
+                if walls {
+                    let (m, q) = &wall[i];
+                    a += m.mul(&u[i]) - q;
+                }
+                *v += a * dt;
+            }
+        });
+    iterations
 }
 
 /// What the gathers of a solve read: constant over the solves of a step.

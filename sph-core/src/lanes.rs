@@ -68,14 +68,30 @@ impl<const K: usize> Packed<K> {
     }
 
     /// Closes the packing after `len` candidates were written: drops the unused blocks and
-    /// pads the rest of the last one.
+    /// pads the rest of the last one, the first three columns (a position) far away and the
+    /// others with 0.
     #[inline]
     pub fn finish(&mut self, len: usize) {
+        self.finish_padded(len, 3);
+    }
+
+    /// [`Packed::finish`] for columns that hold no position: every one padded with 0, so that
+    /// values computed from them in padding lanes stay finite (velocities at the padding's
+    /// far coordinate times a large viscosity once overflowed to NaN).
+    #[inline]
+    pub fn finish_zeroed(&mut self, len: usize) {
+        self.finish_padded(len, 0);
+    }
+
+    /// Drops the unused blocks and pads the last one: the first `far` columns at `FAR`, the
+    /// others with 0.
+    #[inline]
+    fn finish_padded(&mut self, len: usize, far: usize) {
         let blocks = len.div_ceil(LANES);
         for (k, c) in self.cols.iter_mut().enumerate() {
             c.truncate(blocks);
             if let Some(last) = c.last_mut() {
-                let pad = if k < 3 { FAR } else { 0.0 };
+                let pad = if k < far { FAR } else { 0.0 };
                 last.as_mut_array()[len - (blocks - 1) * LANES..].fill(pad);
             }
         }

@@ -1,8 +1,9 @@
 //! Weakly compressible SPH (Becker & Teschner 2007, "Weakly compressible SPH for free surface
 //! flows"): density by summation, the Tait equation of state, the symmetric pressure force and
 //! Monaghan's artificial viscosity, with Akinci 2012 boundary particles; and a Newtonian
-//! viscosity, which DFSPH's force pass shares, between fluid particles and, with no-slip
-//! velocities for the boundary particles, at walls and bodies (the notes below).
+//! viscosity between fluid particles and, with no-slip velocities for the boundary particles,
+//! at walls and bodies (the notes below), which DFSPH solves implicitly
+//! ([`crate::dfsph`]).
 //!
 //! # The Newtonian viscosity
 //!
@@ -24,8 +25,8 @@
 //! far from isotropic, so for a divergence-free field this gives 0.70 times the exact
 //! Laplacian for shear along a lattice axis and 1.43 times along a diagonal (Morris's, which
 //! needs only the second moment: 0.99 for both); 0.79–1.01 with the lattice jittered by ±0.3
-//! spacings. In a flow under way the decay of a Taylor–Green cell ran at 0.74–0.84 times the
-//! exact rate (`tests/tests/viscous_decay.rs`).
+//! spacings. In a flow under way the decay of a Taylor–Green cell ran at 0.76 (DFSPH) and
+//! 0.79 (WCSPH) times the exact rate (`tests/tests/viscous_decay.rs`).
 //!
 //! At walls and bodies, [`crate::Config::boundary_kinematic_viscosity`] `ν_b` adds the same
 //! term for each boundary particle `b`, standing for the fluid it displaces as in Akinci's
@@ -39,9 +40,10 @@
 //! continued across it, has turned over. **\[choice\]** This rather than Morris, Fox & Zhu's (1997)
 //! extrapolation by each pair's distances to the wall, which needs the wall's surface: here a
 //! boundary is its particles only. Measured 2026-12-17 on the square duct of
-//! `tests/tests/duct_decay.rs`: with `v_b` itself the duct's flow slowed at 0.77 of the rate
-//! the lattice's Laplacian gives with exact no-slip walls, as if the fluid slipped along
-//! them; with the reflected velocity, at 1.03–1.04.
+//! `tests/tests/duct_decay.rs`: with `v_b` itself the duct's flow slowed as with a viscosity
+//! of 0.54ν, 0.77 of the 0.698ν the lattice's Laplacian gives it with exact no-slip walls, as
+//! if the fluid slipped along them; with the reflected velocity, as with 0.72–0.73ν (1.04–1.05
+//! times the lattice's).
 //!
 //! Every function gathers: each fluid particle sums over its own neighbours, in the fixed
 //! order the grid gives, and writes only its own entry. There are no atomics and the result
@@ -250,13 +252,16 @@ pub(crate) fn density_pressure(
 /// term of [`newtonian_pi`] with `Ψ_b` for `m_j`, `ρ_i` for `ρ_j` and the boundary particle's
 /// no-slip velocity `ghost_b` ([`ghost_velocities`]) for `v_j`: the boundary particle stands
 /// for the fluid it displaces, as in Akinci's density. The term is central, and the body
-/// feels the opposite force. `None` outside the support.
+/// feels the opposite force. It takes particle `i`'s velocity as `vi_newtonian` (DFSPH's
+/// implicit solve gives it at the step's end, [`crate::dfsph`]; WCSPH passes `vi`). `None`
+/// outside the support.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn boundary_pair_acceleration(
     p: &Params,
     xi: &Vector3<f32>,
     vi: &Vector3<f32>,
+    vi_newtonian: &Vector3<f32>,
     rho_i: f32,
     pr_i: f32,
     xb: &Vector3<f32>,
@@ -280,7 +285,7 @@ pub(crate) fn boundary_pair_acceleration(
         }
     }
     if p.nu_boundary > 0.0 {
-        let vx = (vi - ghost_b).dot(&xib);
+        let vx = (vi_newtonian - ghost_b).dot(&xib);
         s += psi * (-p.newtonian_boundary() * vx / (rho_i * (r2 + p.viscosity_softening())));
     }
     Some(grad * -s)
@@ -365,7 +370,7 @@ fn pack_forces(
     }
     pk.boundary.finish(k);
     if ghosts {
-        pk.ghost.finish(k);
+        pk.ghost.finish_zeroed(k);
     }
     pk.cell = Some(cell);
 }
@@ -605,7 +610,8 @@ pub(crate) fn ghost_velocities(
 
 /// The force on each boundary particle of the moving layer: the negated sum, over its fluid
 /// neighbours `i`, of `m_i` times the acceleration that particle received from it
-/// (`boundary_ghost` is empty where `ν_b = 0`).
+/// (`boundary_ghost` is empty where `ν_b = 0`; `v_newtonian`, the fluid velocities of the
+/// Newtonian term, may be empty for `v`).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn boundary_reactions(
     p: &Params,
@@ -615,6 +621,7 @@ pub(crate) fn boundary_reactions(
     v: &[Vector3<f32>],
     density: &[f32],
     pressure_term: &[f32],
+    v_newtonian: &[Vector3<f32>],
     boundary_x: &[Vector3<f32>],
     boundary_v: &[Vector3<f32>],
     boundary_ghost: &[Vector3<f32>],
@@ -645,6 +652,7 @@ pub(crate) fn boundary_reactions(
                         p,
                         &x[i],
                         &v[i],
+                        v_newtonian.get(i).unwrap_or(&v[i]),
                         density[i],
                         pressure_term[i],
                         &boundary_x[b],

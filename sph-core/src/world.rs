@@ -57,6 +57,9 @@ pub struct StepInfo {
     pub projection_iterations: u32,
     /// Conjugate-gradient updates of DFSPH's constant-density solve (0 with WCSPH).
     pub density_iterations: u32,
+    /// Conjugate-gradient updates of DFSPH's implicit Newtonian viscosity (0 with WCSPH or
+    /// without the viscosity).
+    pub viscosity_iterations: u32,
     /// Time in each phase.
     pub times: PhaseTimes,
 }
@@ -115,7 +118,8 @@ fn wall_offset(config: &Config) -> f32 {
     rest_distance(&CubicSpline::new(config.support()), 2.0 * r) - r
 }
 
-/// The Newtonian viscosity's step bound `Δt ≤ VISCOUS_STEP·d²/ν` (with `d = 2r`). Monaghan
+/// The explicit Newtonian viscosity's step bound `Δt ≤ VISCOUS_STEP·d²/ν` (with `d = 2r`;
+/// WCSPH's, as DFSPH solves the viscosity implicitly). Monaghan
 /// (1992) gives 0.125 with his smoothing length, here `d`; a Fourier analysis of this
 /// Laplacian on the cubic lattice puts explicit Euler's limit at 0.14, and DFSPH's steps grew
 /// unstable at 0.11 (a Taylor–Green cell at 5 cm/s with `ν` = 0.005 m²/s and `d` = 1 cm,
@@ -411,6 +415,7 @@ impl World {
         // `dt_min` regardless and the explicit term unstable.
         if let Some(bound) = config.viscous_step_bound()
             && bound < config.dt_min
+            && config.solver == Solver::Wcsph
         {
             let (field, nu) = config.binding_viscosity();
             return Err(ConfigError::new(
@@ -809,6 +814,7 @@ impl World {
                 &self.velocities,
                 &self.densities,
                 &self.pressure_terms,
+                &[],
                 &self.ghosts[Boundary::MOVING],
             );
         }
@@ -828,6 +834,7 @@ impl World {
             max_density_error,
             projection_iterations: 0,
             density_iterations: 0,
+            viscosity_iterations: 0,
             times: PhaseTimes::default(),
         })
     }
@@ -865,6 +872,14 @@ impl World {
         let g = self.params.gravity.norm();
         let (dt, ends_frame) = self.step_size(0.0, v_max, g);
         let p = &self.params;
+        // The Newtonian viscosity is solved implicitly below; the force pass leaves it out.
+        let implicit = p.nu > 0.0 || p.nu_boundary > 0.0;
+        let explicit = Params {
+            nu: 0.0,
+            nu_boundary: 0.0,
+            ..p.clone()
+        };
+        let forces = if implicit { &explicit } else { p };
         let solve = &mut self.solve;
         let (x, v) = (&self.positions, &mut self.velocities);
         solve.start_velocity.copy_from_slice(v);
@@ -879,7 +894,7 @@ impl World {
                 }
             });
         wcsph::accelerations(
-            p,
+            forces,
             &nb,
             x,
             v,
@@ -889,7 +904,7 @@ impl World {
             &mut self.accelerations,
         );
         dfsph::add_fluid_forces(
-            p,
+            forces,
             solve,
             x,
             v,
@@ -901,6 +916,24 @@ impl World {
             .zip(self.accelerations.par_iter())
             .with_min_len(MIN_CHUNK)
             .for_each(|(v, a)| *v += a * dt);
+        let mut viscosity_iterations = 0;
+        if implicit {
+            let walls = p.nu_boundary > 0.0;
+            solve.resize_viscous(x.len(), walls);
+            if walls {
+                dfsph::viscous_walls(p, &nb, x, &self.densities, solve);
+            }
+            viscosity_iterations = dfsph::viscosity_solve(
+                p,
+                solve,
+                x,
+                &self.densities,
+                v,
+                walls,
+                dt,
+                settings.max_iterations,
+            );
+        }
         let mut fields = dfsph::Fields {
             density: &self.densities,
             v,
@@ -932,7 +965,7 @@ impl World {
         if self.boundary.has_movable() {
             // The bodies feel the pressure the fluid keeps, and the wall friction at the
             // step's start velocities, which the force pass gave the fluid.
-            let (pressure, start_velocity) = solve.body_pressure(&self.pressure_terms);
+            let (pressure, start_velocity, viscous) = solve.body_pressure(&self.pressure_terms);
             react_on_bodies(
                 p,
                 &self.grid,
@@ -941,6 +974,7 @@ impl World {
                 start_velocity,
                 &self.densities,
                 pressure,
+                if implicit { viscous } else { &[] },
                 &self.ghosts[Boundary::MOVING],
             );
         }
@@ -955,6 +989,7 @@ impl World {
             max_density_error,
             projection_iterations,
             density_iterations,
+            viscosity_iterations,
             times: PhaseTimes::default(),
         })
     }
@@ -1031,8 +1066,10 @@ impl World {
             let bound = dfsph::STEP_BOUND * (self.diameter / g).sqrt();
             dt = dt.min(bound.max(self.config.dt_min));
         }
-        if let Some(bound) = self.config.viscous_step_bound() {
-            // The explicit viscous term's stability.
+        if let Some(bound) = self.config.viscous_step_bound()
+            && self.config.solver == Solver::Wcsph
+        {
+            // The explicit viscous term's stability (DFSPH solves it implicitly).
             dt = dt.min(bound.max(self.config.dt_min));
         }
         match self.config.frame_interval {
@@ -1215,7 +1252,8 @@ fn neighbourhood<'a>(
 
 /// The fluid's pressure and friction forces on the movable bodies' particles
 /// ([`wcsph::boundary_reactions`]), from the fluid at positions `x` and velocities `v` with
-/// pressure terms `pressure`, into the moving layer's force column (`ghost`: its no-slip
+/// pressure terms `pressure`, into the moving layer's force column (`v_newtonian`: the fluid
+/// velocities of the Newtonian term, empty for `v`; `ghost`: the layer's no-slip
 /// velocities, empty without the Newtonian boundary viscosity).
 #[allow(clippy::too_many_arguments)]
 fn react_on_bodies(
@@ -1226,11 +1264,24 @@ fn react_on_bodies(
     v: &[Vector3<f32>],
     density: &[f32],
     pressure: &[f32],
+    v_newtonian: &[Vector3<f32>],
     ghost: &[Vector3<f32>],
 ) {
     let (grid, bx, bv, bvol, forces) = boundary.layer_mut(Boundary::MOVING).reaction_parts();
     wcsph::boundary_reactions(
-        p, grid, fluid_grid, x, v, density, pressure, bx, bv, ghost, bvol, forces,
+        p,
+        grid,
+        fluid_grid,
+        x,
+        v,
+        density,
+        pressure,
+        v_newtonian,
+        bx,
+        bv,
+        ghost,
+        bvol,
+        forces,
     );
 }
 
@@ -1427,10 +1478,11 @@ mod tests {
     /// The packed, lane-wise density and force passes against a brute-force sum over every
     /// pair, written from the formulas: equal to `f32` round-off. Without and with the
     /// Newtonian viscosities (`ν = 0.2` and `ν_b = 0.3` m²/s: either term 10% off fails the
-    /// comparison).
+    /// comparison; and `ν_b = 20`, large enough that padding lanes of no-slip velocities at
+    /// `FAR` once overflowed to NaN).
     #[test]
     fn packed_passes_match_brute_force() {
-        for (nu, nu_b) in [(0.0, 0.0), (0.2, 0.3)] {
+        for (nu, nu_b) in [(0.0, 0.0), (0.2, 0.3), (0.2, 20.0)] {
             packed_passes_match_brute_force_with(nu, nu_b);
         }
     }
@@ -1700,6 +1752,76 @@ mod tests {
         }
         // The central difference's own error is O(ε²·v²/h²) ≈ 1e-4 relative here.
         assert!(worst < 1e-2, "rate off by {worst}");
+    }
+
+    /// DFSPH's implicit viscosity against the explicit Newtonian term of WCSPH's lane pass
+    /// (itself checked against brute force above), fluid and walls and the moving body: the
+    /// solution `u` satisfies `u = v* + Δt a(u)` to the solve's tolerance (plus the round-off
+    /// between the list and the lane pass), and the velocities
+    /// it leaves are `v* + Δt a(u)` to round-off, at a step where the explicit term would be
+    /// far past its stability bound.
+    #[test]
+    fn dfsph_implicit_viscosity_is_backward_euler_of_the_explicit_term() {
+        let (nu, nu_b) = (0.2, 0.3);
+        let (w, rho, mut s) = dfsph_world_with(nu);
+        assert!((w.params.nu_boundary - 1.5 * nu).abs() < 1e-6 && nu_b > nu);
+        let n = w.positions.len();
+        let x = &w.positions;
+        // 30 times the explicit bound 0.05·d²/ν_b.
+        let d = 2.0 * w.config.particle_radius;
+        let dt = 30.0 * VISCOUS_STEP * d * d / w.params.nu_boundary;
+        let nb = neighbourhood(&w.grid, &w.boundary, &w.ghosts);
+        s.resize_viscous(n, true);
+        dfsph::viscous_walls(&w.params, &nb, x, &rho, &mut s);
+        let v_star = w.velocities.clone();
+        let mut v = v_star.clone();
+        let iterations = dfsph::viscosity_solve(&w.params, &mut s, x, &rho, &mut v, true, dt, 500);
+        assert!(iterations > 2 && iterations < 500, "{iterations} updates");
+        // The Newtonian acceleration alone, by the lane pass: no pressure, gravity or
+        // artificial terms.
+        let newtonian = Params {
+            alpha: 0.0,
+            alpha_boundary: 0.0,
+            gravity: Vector3::zeros(),
+            ..w.params.clone()
+        };
+        let acceleration = |u: &[Vector3<f32>]| {
+            let mut a = vec![Vector3::zeros(); n];
+            let zero = vec![0.0; n];
+            wcsph::accelerations(&newtonian, &nb, x, u, &rho, &zero, true, &mut a);
+            a
+        };
+        let u = s.viscous.solution.clone();
+        let a_u = acceleration(&u);
+        let scale = v_star.iter().map(|v| v.norm_squared()).sum::<f32>().sqrt();
+        let (mut fixed_point, mut applied) = (0.0_f32, 0.0_f32);
+        for i in 0..n {
+            let explicit = v_star[i] + a_u[i] * dt;
+            fixed_point += (u[i] - explicit).norm_squared();
+            let err = (v[i] - explicit).norm();
+            applied = applied.max(err / (a_u[i] * dt).norm().max(1e-3));
+        }
+        // The system's right-hand side `v* − Δt q`, where `−q` is the acceleration at `u = 0`
+        // (the walls' no-slip velocities alone).
+        let a_0 = acceleration(&vec![Vector3::zeros(); n]);
+        let b = (0..n)
+            .map(|i| (v_star[i] + a_0[i] * dt).norm_squared())
+            .sum::<f32>()
+            .sqrt();
+        let fixed_point = fixed_point.sqrt() / b;
+        assert!(
+            fixed_point < 1.5 * dfsph::VISCOSITY_TOLERANCE,
+            "u − (v* + Δt a(u)): {fixed_point} of |b|"
+        );
+        assert!(applied < 1e-3, "v against v* + Δt a(u): {applied}");
+        // The step is far from explicit: Δt a(v*) is larger than v* itself.
+        let a_star = acceleration(&v_star);
+        let explicit_change = a_star
+            .iter()
+            .map(|a| (a * dt).norm_squared())
+            .sum::<f32>()
+            .sqrt();
+        assert!(explicit_change > scale, "{explicit_change} against {scale}");
     }
 
     /// DFSPH's force pass, with the fluid pairs taken from its neighbour lists, against the

@@ -14,14 +14,22 @@
 //! whatever the direction it varies in (computed here from the kernel, as in
 //! `viscous_decay.rs`), and the flow only slides the lattice's rows along that axis. So with
 //! walls that hold the fluid to them as the exact condition does, the decay is the exact one
-//! at `0.698ν`. The bound on the fitted viscosity against that, 0.856–1.156, is where a
+//! at `0.698ν`. The bound on the fitted viscosity against that, 0.865–1.169, is where a
 //! discrete wall leaves its no-slip plane: anywhere within 1.5 particle radii of the fluid's
-//! edge on each side, `W ± 3r`, which scales the rate by `(1 ± 3r/W)²`.
+//! edge on each side, a width `W ± 3r`, which scales the rate by `(1 ± 3r/W)⁻²`.
 //!
 //! Measured 2026-12-17 (r = 2.5 mm, `W` = 0.1 m, `ν = ν_b` = 0.002 m²/s, 0–0.3 s): 1.04
-//! (WCSPH) and 1.03 (DFSPH) times `0.698ν`. With the wall particles' own velocity in place of
-//! their no-slip velocity (`sph_core::wcsph`'s ghost velocities), 0.77 and 0.77; with `ν_b`'s
-//! term twice too strong 1.23 and 1.22, half as strong 0.77 and 0.77: all outside.
+//! (WCSPH, explicit, 528 steps within `0.05·d²/ν` = 6.25·10⁻⁴ s) and 1.05 (DFSPH, whose
+//! implicit solve took 32 steps of 0.01 s, 16 times that bound; 1.03 with the explicit term
+//! at WCSPH's steps). With the wall particles' own velocity in place of their no-slip
+//! velocity (`sph_core::wcsph`'s ghost velocities), 0.77 and 0.77; with `ν_b`'s term twice
+//! too strong 1.23 and 1.22, half as strong 0.77 and 0.77: all outside (the explicit
+//! term's figures). What the test checks is that the walls hold the fluid: a wall term off by
+//! a factor of two either way, or without the no-slip velocity, fails it, but one 30% too
+//! weak or 50% too strong moves the no-slip plane by less than the bound allows and passes
+//! (measured by the review with the explicit term: 0.91 and 1.15–1.16), as a penalty that holds the fluid does not
+//! hold it much better for being stronger. The term's coefficient itself is checked against
+//! its formula by `sph-core`'s brute-force test of the force pass.
 
 use sph_core::nalgebra::Vector3;
 use sph_core::{Aabb, Config, CubicSpline, Solver, World, sample_block};
@@ -96,8 +104,10 @@ fn duct(solver: Solver) {
     assert!((factor - 0.698).abs() < 0.002, "lattice factor {factor}");
 
     let mut samples = Vec::new();
+    let mut longest = 0.0_f32;
     while world.time() < 0.3 - 1e-9 {
-        world.advance_frame().expect("stable run");
+        let steps = world.advance_frame().expect("stable run");
+        longest = steps.iter().map(|s| s.dt).fold(longest, f32::max);
         let mean = world.velocities().iter().map(|v| v.x as f64).sum::<f64>() / n;
         samples.push((world.time(), mean / u0 as f64));
     }
@@ -125,13 +135,26 @@ fn duct(solver: Solver) {
     let last = samples.last().expect("frames").1;
     println!(
         "fitted ν {fitted:.3e} m²/s: {ratio:.3} times the lattice's {expected:.3e} ({:.3} times \
-         ν); mean velocity {last:.4} U at {:.2} s",
+         ν); mean velocity {last:.4} U at {:.2} s; steps up to {longest:.2e} s",
         fitted / nu as f64,
         world.time()
     );
+    // WCSPH's steps obey the explicit term's bound; DFSPH's implicit solve goes past it.
+    let bound = world.config().viscous_step_bound().expect("a viscosity");
+    if matches!(world.config().solver, Solver::Dfsph(_)) {
+        assert!(
+            longest > 10.0 * bound,
+            "the longest step, {longest} s, is not past the explicit bound {bound} s"
+        );
+    } else {
+        assert!(
+            longest <= bound,
+            "a step of {longest} s, past the bound {bound} s"
+        );
+    }
     let spread = 3.0 * (r / w) as f64;
     assert!(
-        ratio > (1.0 - spread).powi(2) && ratio < (1.0 + spread).powi(2),
+        ratio > (1.0 + spread).powi(-2) && ratio < (1.0 - spread).powi(-2),
         "the duct's flow decays as with ν = {fitted:.3e} m²/s, {ratio:.3} times {expected:.3e}"
     );
 }
