@@ -8,7 +8,8 @@
 //! stores fields by position, so a new field anywhere in the state changes the format: its
 //! digit goes up, and a checkpoint of another format is refused by name instead of read
 //! misaligned. Format 2 (2026-12-17) added `sph_core::Config::kinematic_viscosity`, format 3
-//! (the same day) `sph_core::Config::boundary_kinematic_viscosity`.
+//! (the same day) `sph_core::Config::boundary_kinematic_viscosity`, format 4 (the same day)
+//! `sph_core::StepInfo::viscosity_iterations` (the steps of the frame under way).
 
 use crate::frames::FrameSteps;
 use crate::sim::SimulationState;
@@ -22,7 +23,7 @@ use std::time::Duration;
 /// format, and may be replaced by a new one.
 const KIND: &[u8; 7] = b"SPHCKPT";
 /// This build's format.
-const FORMAT: u8 = b'3';
+const FORMAT: u8 = b'4';
 
 /// How the run records, kept so that `--resume` continues it the same way.
 #[derive(Clone, Debug, Serialize, Deserialize)]
