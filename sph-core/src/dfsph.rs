@@ -748,8 +748,10 @@ pub(crate) fn viscous_walls(
 /// **\[choice\]** The forces are then applied in the explicit form at the solution,
 /// `v = v* + Δt a(u)`, not as `v = u`: each pair's force stays equal, opposite and central
 /// however far the solve went, so linear and angular momentum are conserved as in the
-/// explicit term; with the solve converged the two are the same. `solution` keeps `u`, at
-/// which the bodies feel the walls' viscous reaction. Returns the number of updates.
+/// explicit term; with the solve converged the two are the same. A solve that stops at
+/// `max_iterations` short of its tolerance leaves `v = u` instead: the explicit form would
+/// add its whole residual. `solution` keeps `u`, at which the bodies feel the walls' viscous
+/// reaction. Returns the number of updates.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn viscosity_solve(
     p: &Params,
@@ -772,15 +774,9 @@ pub(crate) fn viscosity_solve(
     } = viscous;
     let wall: &[(Sym3, Vector3<f32>)] = wall;
     let lists: &[ChunkList] = lists;
-    // Sums per chunk, added in chunk order: the same whatever the threads.
-    let fold = |parts: Vec<[f64; 2]>| {
-        parts
-            .into_iter()
-            .fold([0.0; 2], |a, b| [a[0] + b[0], a[1] + b[1]])
-    };
     // The diagonal blocks' inverses, r = b − A v*, z = P⁻¹r, d = z; ‖b‖², r·z.
     let v_star: &[Vector3<f32>] = v;
-    let [b2, mut rz] = fold(
+    let [b2, mut rz, mut r2] = fold_sums(
         residual
             .par_chunks_mut(CHUNK)
             .zip(direction.par_chunks_mut(CHUNK))
@@ -789,7 +785,7 @@ pub(crate) fn viscosity_solve(
             .zip(lists.par_iter())
             .enumerate()
             .map(|(chunk, ((((r, d), inv), u), list))| {
-                let (mut b2, mut rz) = (0.0_f64, 0.0_f64);
+                let (mut b2, mut rz, mut r2) = (0.0_f64, 0.0_f64, 0.0_f64);
                 for (k, (((r, d), inv), u)) in r.iter_mut().zip(d).zip(inv).zip(u).enumerate() {
                     let i = chunk * CHUNK + k;
                     let mut block = Sym3::default();
@@ -811,18 +807,18 @@ pub(crate) fn viscosity_solve(
                     *d = inv.mul(r);
                     b2 += b.norm_squared() as f64;
                     rz += r.dot(d) as f64;
+                    r2 += r.norm_squared() as f64;
                 }
-                [b2, rz]
+                [b2, rz, r2]
             })
             .collect(),
     );
     let target = (VISCOSITY_TOLERANCE as f64).powi(2) * b2;
-    let mut r2 = f64::INFINITY;
     let mut iterations = 0;
     while iterations < max_iterations && rz > 0.0 && r2 > target {
         // q = A d, with d·q.
         let dir: &[Vector3<f32>] = direction;
-        let [dq, _] = fold(
+        let [dq] = fold_sums(
             product
                 .par_chunks_mut(CHUNK)
                 .zip(lists.par_iter())
@@ -840,7 +836,7 @@ pub(crate) fn viscosity_solve(
                         *q = dir[i] - a * dt;
                         dq += dir[i].dot(q) as f64;
                     }
-                    [dq, 0.0]
+                    [dq]
                 })
                 .collect(),
         );
@@ -849,7 +845,7 @@ pub(crate) fn viscosity_solve(
         }
         let alpha = (rz / dq) as f32;
         let (q, inv) = (&*product, &*inverse);
-        let [rz_next, r2_next] = fold(
+        let [rz_next, r2_next] = fold_sums(
             u.par_chunks_mut(CHUNK)
                 .zip(residual.par_chunks_mut(CHUNK))
                 .enumerate()
@@ -877,8 +873,18 @@ pub(crate) fn viscosity_solve(
             .with_min_len(MIN_CHUNK)
             .for_each(|(i, d)| *d = inverse[i].mul(&r[i]) + *d * beta);
     }
-    // v = v* + Δt a(u).
     let u: &[Vector3<f32>] = u;
+    if r2 > target {
+        // Not converged: the explicit form at `u` would add the residual `r = v* + Δt a(u) − u`
+        // to the velocities, unbounded at a step past the explicit term's stability; `u` is
+        // CG's best approximation in the energy norm.
+        v.par_iter_mut()
+            .zip(u.par_iter())
+            .with_min_len(MIN_CHUNK)
+            .for_each(|(v, u)| *v = *u);
+        return iterations;
+    }
+    // v = v* + Δt a(u).
     v.par_chunks_mut(CHUNK)
         .zip(lists.par_iter())
         .enumerate()
@@ -895,6 +901,16 @@ pub(crate) fn viscosity_solve(
             }
         });
     iterations
+}
+
+/// Per-chunk sums added in chunk order: the same whatever the threads.
+fn fold_sums<const N: usize>(parts: Vec<[f64; N]>) -> [f64; N] {
+    parts.into_iter().fold([0.0; N], |mut a, b| {
+        for (a, b) in a.iter_mut().zip(b) {
+            *a += b;
+        }
+        a
+    })
 }
 
 /// What the gathers of a solve read: constant over the solves of a step.

@@ -1822,6 +1822,20 @@ mod tests {
             .sum::<f32>()
             .sqrt();
         assert!(explicit_change > scale, "{explicit_change} against {scale}");
+
+        // Stopped after one update, far from its tolerance, the solve leaves its solution,
+        // not the explicit form, which would add the whole residual.
+        let mut v1 = v_star.clone();
+        let one = dfsph::viscosity_solve(&w.params, &mut s, x, &rho, &mut v1, true, dt, 1);
+        assert_eq!(one, 1);
+        let solution = &s.viscous.solution;
+        assert!((0..n).all(|i| v1[i] == solution[i]), "not the solution");
+        let norm = |v: &[Vector3<f32>]| v.iter().map(|v| v.norm_squared()).sum::<f32>().sqrt();
+        println!(
+            "one update: |v| {} against |v*| {scale} and |b| {b}",
+            norm(&v1)
+        );
+        assert!(norm(&v1) < b, "|v| {} against |b| {b}", norm(&v1));
     }
 
     /// DFSPH's force pass, with the fluid pairs taken from its neighbour lists, against the
