@@ -640,11 +640,39 @@ fn fluid_forces<const NEWTONIAN: bool>(
         });
 }
 
-/// The relative residual `‖b − A u‖/‖b‖` at which the implicit viscosity solve stops
-/// (`viscosity_solve`). **\[choice\]** 10⁻³: the solution only sets the velocities at
-/// which the viscous forces act, applied afterwards in the explicit form, so what remains of
-/// the residual changes how implicit the step is, not the momentum it conserves.
-pub const VISCOSITY_TOLERANCE: f32 = 1e-3;
+/// The residual `‖b − A u‖`, relative to the larger of the velocity change `‖u − v*‖` found
+/// so far and the flow's own variation `‖v* − v̄*‖` (its velocities less their mean), at
+/// which the implicit viscosity solve stops (`viscosity_solve`). **\[choice\]** 10⁻²
+/// (SPlisHSPlasH's default for this solver, there relative to `‖b‖`): the solution only sets
+/// the velocities at which the viscous forces act, applied afterwards in the explicit form, so
+/// what remains of the residual changes how implicit the step is, not the momentum it
+/// conserves. At 10⁻³ the square duct of `tests/tests/duct_decay.rs` decayed the same to
+/// three digits and the Taylor–Green cell of `viscous_decay.rs` at 1.06 instead of 1.07
+/// times the exact rate, for 14 updates a step instead of 8.9 on a settling block at
+/// `ν` = 0.05 m²/s (2026-12-17). Neither measure changes with a uniform drift of the fluid,
+/// which `‖b‖` did (the review measured a 32% error in the change at 10 m/s with a
+/// tolerance on `‖b‖`).
+pub const VISCOSITY_TOLERANCE: f32 = 1e-2;
+
+/// The most updates of one implicit viscosity solve. **\[choice\]** 1,000, apart from
+/// [`crate::Dfsph::max_iterations`]: the updates grow with `√(νΔt)/d` (a block of 29,791
+/// particles settling in a tank, `r` = 5 mm, took 8.9 a step at `ν` = 0.05 m²/s, and with
+/// `ν_b = ν` 9.9, 60, 124 and 162 at 0.05, 1, 10 and 100 m²/s, means over its first 40
+/// steps, 2026-12-17), and a solve stopped short loses exact momentum conservation (a free
+/// block at `ν` = 100 m²/s stopped at 20 updates lost 7.5·10⁻³ of its angular momentum in 20
+/// steps, against 4.6·10⁻⁸ converged, measured by the review).
+pub const VISCOSITY_MAX_ITERATIONS: u32 = 1000;
+
+/// The largest `νΔt/d²` (with the larger of `ν` and `ν_b`, and the longest step DFSPH takes,
+/// `dt_max` or the gravity bound) that a world accepts with DFSPH. **\[choice\]** 10⁵: a
+/// column of water 0.4 m tall in a 0.6 m tank (`d` = 2.5 cm, 0.3 s, the gravity bound's
+/// steps of 4.5 ms) stood with speeds of at most 5 mm/s up to `ν = ν_b` = 10⁴ m²/s
+/// (`νΔt/d²` = 7.3·10⁴, at most 82 updates a solve), reached 3.4 m/s of spurious speed at
+/// 10⁵ m²/s (7.3·10⁵), was compressed by 40%
+/// in its third step at `ν` = 10⁶, and reached 427 m/s with `ν_b` = 10⁶ alone: single
+/// precision's round-off in a system whose diagonal is 10⁵ times the identity's (measured
+/// 2026-12-17).
+pub const IMPLICIT_VISCOSITY_LIMIT: f32 = 1e5;
 
 /// The fluid pairs' Newtonian term at particle `i` (the `k`-th of its chunk's `list`) for
 /// the velocities `u`: `Σ_j c_ij ((u_i − u_j)·x_ij) ∇W_ij` with
@@ -743,7 +771,8 @@ pub(crate) fn viscous_walls(
 /// pair's block `c_ij ∇W_ij x_ijᵀ` is negative semi-definite and shared by `i` and `j`); it is
 /// solved by conjugate gradients preconditioned with the inverse of each particle's 3 × 3
 /// diagonal block (Weiler et al.'s choice), from `u = v*`, until
-/// `‖b − A u‖ ≤` [`VISCOSITY_TOLERANCE`]`·‖b‖` or after `max_iterations` updates.
+/// `‖b − A u‖ ≤` [`VISCOSITY_TOLERANCE`]`·max(‖u − v*‖, ‖v* − v̄*‖)` or after
+/// `max_iterations` updates.
 ///
 /// **\[choice\]** The forces are then applied in the explicit form at the solution,
 /// `v = v* + Δt a(u)`, not as `v = u`: each pair's force stays equal, opposite and central
@@ -774,9 +803,9 @@ pub(crate) fn viscosity_solve(
     } = viscous;
     let wall: &[(Sym3, Vector3<f32>)] = wall;
     let lists: &[ChunkList] = lists;
-    // The diagonal blocks' inverses, r = b − A v*, z = P⁻¹r, d = z; ‖b‖², r·z.
+    // The diagonal blocks' inverses, r = b − A v*, z = P⁻¹r, d = z; r·z, ‖r‖².
     let v_star: &[Vector3<f32>] = v;
-    let [b2, mut rz, mut r2] = fold_sums(
+    let [mut rz, mut r2, v2, vx, vy, vz] = fold_sums(
         residual
             .par_chunks_mut(CHUNK)
             .zip(direction.par_chunks_mut(CHUNK))
@@ -785,7 +814,8 @@ pub(crate) fn viscosity_solve(
             .zip(lists.par_iter())
             .enumerate()
             .map(|(chunk, ((((r, d), inv), u), list))| {
-                let (mut b2, mut rz, mut r2) = (0.0_f64, 0.0_f64, 0.0_f64);
+                let (mut rz, mut r2, mut v2) = (0.0_f64, 0.0_f64, 0.0_f64);
+                let mut sum = Vector3::<f64>::zeros();
                 for (k, (((r, d), inv), u)) in r.iter_mut().zip(d).zip(inv).zip(u).enumerate() {
                     let i = chunk * CHUNK + k;
                     let mut block = Sym3::default();
@@ -805,17 +835,25 @@ pub(crate) fn viscosity_solve(
                     // r = b − A v* = b − v* + Δt a(v*).
                     *r = b - v_star[i] + a * dt;
                     *d = inv.mul(r);
-                    b2 += b.norm_squared() as f64;
                     rz += r.dot(d) as f64;
                     r2 += r.norm_squared() as f64;
+                    v2 += v_star[i].norm_squared() as f64;
+                    sum += v_star[i].cast::<f64>();
                 }
-                [b2, rz, r2]
+                [rz, r2, v2, sum.x, sum.y, sum.z]
             })
             .collect(),
     );
-    let target = (VISCOSITY_TOLERANCE as f64).powi(2) * b2;
+    // Converged when ‖r‖ ≤ tol·max(‖u − v*‖, ‖v* − v̄*‖), or at once where there is nothing
+    // to solve: relative to the velocity change or to the flow's own variation, whichever
+    // is larger, neither of which a uniform drift changes.
+    let n = v_star.len().max(1) as f64;
+    let variation2 = (v2 - (vx * vx + vy * vy + vz * vz) / n).max(0.0);
+    let tol2 = (VISCOSITY_TOLERANCE as f64).powi(2);
+    let mut change2 = 0.0;
+    let converged = |r2: f64, change2: f64| r2 <= tol2 * f64::max(change2, variation2) || r2 == 0.0;
     let mut iterations = 0;
-    while iterations < max_iterations && rz > 0.0 && r2 > target {
+    while iterations < max_iterations && rz > 0.0 && !converged(r2, change2) {
         // q = A d, with d·q.
         let dir: &[Vector3<f32>] = direction;
         let [dq] = fold_sums(
@@ -845,25 +883,27 @@ pub(crate) fn viscosity_solve(
         }
         let alpha = (rz / dq) as f32;
         let (q, inv) = (&*product, &*inverse);
-        let [rz_next, r2_next] = fold_sums(
+        let [rz_next, r2_next, change2_next] = fold_sums(
             u.par_chunks_mut(CHUNK)
                 .zip(residual.par_chunks_mut(CHUNK))
                 .enumerate()
                 .map(|(chunk, (u, r))| {
-                    let (mut rz, mut r2) = (0.0_f64, 0.0_f64);
+                    let (mut rz, mut r2, mut change2) = (0.0_f64, 0.0_f64, 0.0_f64);
                     for (k, (u, r)) in u.iter_mut().zip(r).enumerate() {
                         let i = chunk * CHUNK + k;
                         *u += dir[i] * alpha;
                         *r -= q[i] * alpha;
                         rz += r.dot(&inv[i].mul(r)) as f64;
                         r2 += r.norm_squared() as f64;
+                        change2 += (*u - v_star[i]).norm_squared() as f64;
                     }
-                    [rz, r2]
+                    [rz, r2, change2]
                 })
                 .collect(),
         );
         iterations += 1;
         r2 = r2_next;
+        change2 = change2_next;
         let beta = (rz_next / rz) as f32;
         rz = rz_next;
         let r: &[Vector3<f32>] = residual;
@@ -874,7 +914,7 @@ pub(crate) fn viscosity_solve(
             .for_each(|(i, d)| *d = inverse[i].mul(&r[i]) + *d * beta);
     }
     let u: &[Vector3<f32>] = u;
-    if r2 > target {
+    if !converged(r2, change2) {
         // Not converged: the explicit form at `u` would add the residual `r = v* + Δt a(u) − u`
         // to the velocities, unbounded at a step past the explicit term's stability; `u` is
         // CG's best approximation in the energy norm.

@@ -429,6 +429,30 @@ impl World {
                 ),
             ));
         }
+        // DFSPH's implicit solve, in single precision, holds up to `νΔt/d²` ≈ 10⁵.
+        if matches!(config.solver, Solver::Dfsph(_)) {
+            let (field, nu) = config.binding_viscosity();
+            let g = gravity.norm();
+            let step = if g > 0.0 {
+                config.dt_max.min(dfsph::STEP_BOUND * (d / g).sqrt())
+            } else {
+                config.dt_max
+            };
+            let stiffness = nu * step / (d * d);
+            if stiffness > dfsph::IMPLICIT_VISCOSITY_LIMIT {
+                return Err(ConfigError::new(
+                    field,
+                    format!(
+                        "{nu} m²/s with steps of up to {step:.3e} s for particles {d} m across \
+                         gives νΔt/d² = {stiffness:.3e}, past the {:.0e} to which DFSPH's \
+                         implicit viscosity stays accurate: lower it below {:.3e} m²/s, lower \
+                         max_dt or use larger particles",
+                        dfsph::IMPLICIT_VISCOSITY_LIMIT,
+                        dfsph::IMPLICIT_VISCOSITY_LIMIT * d * d / step
+                    ),
+                ));
+            }
+        }
         // The particle mass, ρ0² (pressures enter as p/ρ²) and the pressure stiffness ρ0·c²/7
         // must be normal numbers in f32, or the first step fails on a non-finite value that
         // names no setting.
@@ -931,7 +955,7 @@ impl World {
                 v,
                 walls,
                 dt,
-                settings.max_iterations,
+                dfsph::VISCOSITY_MAX_ITERATIONS,
             );
         }
         let mut fields = dfsph::Fields {
@@ -1801,6 +1825,16 @@ mod tests {
             let err = (v[i] - explicit).norm();
             applied = applied.max(err / (a_u[i] * dt).norm().max(1e-3));
         }
+        // Relative to the velocity change the solve found.
+        let change = (0..n)
+            .map(|i| (u[i] - v_star[i]).norm_squared())
+            .sum::<f32>()
+            .sqrt();
+        let fixed_point = fixed_point.sqrt() / change;
+        assert!(
+            fixed_point < 1.5 * dfsph::VISCOSITY_TOLERANCE,
+            "u − (v* + Δt a(u)): {fixed_point} of |u − v*|"
+        );
         // The system's right-hand side `v* − Δt q`, where `−q` is the acceleration at `u = 0`
         // (the walls' no-slip velocities alone).
         let a_0 = acceleration(&vec![Vector3::zeros(); n]);
@@ -1808,11 +1842,6 @@ mod tests {
             .map(|i| (v_star[i] + a_0[i] * dt).norm_squared())
             .sum::<f32>()
             .sqrt();
-        let fixed_point = fixed_point.sqrt() / b;
-        assert!(
-            fixed_point < 1.5 * dfsph::VISCOSITY_TOLERANCE,
-            "u − (v* + Δt a(u)): {fixed_point} of |b|"
-        );
         assert!(applied < 1e-3, "v against v* + Δt a(u): {applied}");
         // The step is far from explicit: Δt a(v*) is larger than v* itself.
         let a_star = acceleration(&v_star);
@@ -1836,6 +1865,26 @@ mod tests {
             norm(&v1)
         );
         assert!(norm(&v1) < b, "|v| {} against |b| {b}", norm(&v1));
+
+        // Without walls the viscous change does not depend on a uniform drift (the solve once
+        // stopped relative to `|b|`, so that a drift of 10 m/s left a 32% error).
+        let fluid_change = |drift: Vector3<f32>, s: &mut dfsph::Scratch| {
+            let start: Vec<Vector3<f32>> = v_star.iter().map(|v| v + drift).collect();
+            let mut v = start.clone();
+            dfsph::viscosity_solve(&w.params, s, x, &rho, &mut v, false, dt, 1000);
+            (0..n).map(|i| v[i] - start[i]).collect::<Vec<_>>()
+        };
+        let still = fluid_change(Vector3::zeros(), &mut s);
+        let drifting = fluid_change(Vector3::new(10.0, 0.0, 0.0), &mut s);
+        let diff = (0..n)
+            .map(|i| (drifting[i] - still[i]).norm_squared())
+            .sum::<f32>()
+            .sqrt();
+        let drift_error = diff / norm(&still);
+        assert!(
+            drift_error < 0.1 * dfsph::VISCOSITY_TOLERANCE,
+            "a 10 m/s drift changes the viscous change by {drift_error} of it"
+        );
     }
 
     /// DFSPH's force pass, with the fluid pairs taken from its neighbour lists, against the

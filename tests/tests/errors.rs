@@ -61,6 +61,31 @@ fn invalid_configurations_name_the_field() {
             "boundary_kinematic_viscosity"
         );
     }
+    // DFSPH solves the viscosity implicitly, at any step, but not past `νΔt/d²` = 10⁵
+    // (`sph_core::dfsph::IMPLICIT_VISCOSITY_LIMIT`): at 10⁶ m²/s a column was compressed by
+    // 40% in its third step, and a wall term of 10⁶ alone made 427 m/s.
+    let dfsph = || Config {
+        solver: Solver::Dfsph(Default::default()),
+        ..base()
+    };
+    for nu in [1e6, 1e38] {
+        let viscous = Config {
+            kinematic_viscosity: nu,
+            ..dfsph()
+        };
+        assert_eq!(field_of(viscous), "kinematic_viscosity");
+        let sticky = Config {
+            boundary_kinematic_viscosity: nu,
+            ..dfsph()
+        };
+        assert_eq!(field_of(sticky), "boundary_kinematic_viscosity");
+    }
+    // What WCSPH refuses for its explicit step, DFSPH takes.
+    let honey = Config {
+        kinematic_viscosity: 200.0,
+        ..dfsph()
+    };
+    assert!(World::new(honey).is_ok());
     // Values each of which once passed validation and failed at the first step on a
     // non-finite velocity that named no setting, or hung finding the walls' rest distance.
     assert_eq!(
