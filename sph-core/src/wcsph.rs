@@ -576,34 +576,48 @@ pub(crate) fn ghost_velocities(
     ghosts: &mut Vec<Vector3<f32>>,
 ) {
     ghosts.resize(layer_x.len(), Vector3::zeros());
-    ghosts
-        .par_chunks_mut(MIN_CHUNK)
+    per_boundary_particle(layer_grid, fluid_grid, ghosts, |b, block, ghost| {
+        let (xb, vb) = (layer_x[b], layer_v.get(b).copied().unwrap_or_default());
+        let (mut sw, mut swv) = (0.0_f32, Vector3::zeros());
+        fluid_grid.for_each_point_in(block, |j| {
+            let r2 = (x[j] - xb).norm_squared();
+            if r2 < p.h2 {
+                let w = p.kernel.w(r2.sqrt());
+                sw += w;
+                swv += v[j] * w;
+            }
+        });
+        *ghost = if sw > 0.0 { vb * 2.0 - swv / sw } else { vb };
+    });
+}
+
+/// Calls `f(b, block, out_b)` for each particle `b` of a boundary layer with the block of
+/// fluid cells around its cell, in parallel. A layer's particles lie cell by cell (a body is
+/// sampled surface by surface, a static layer is in grid order), so neighbours in index
+/// order mostly share a cell and its block is looked up once for them.
+fn per_boundary_particle<T: Send>(
+    boundary_grid: &Grid,
+    fluid_grid: &Grid,
+    out: &mut [T],
+    f: impl Fn(usize, &CellBlock, &mut T) + Sync,
+) {
+    out.par_chunks_mut(MIN_CHUNK)
         .enumerate()
-        .for_each(|(chunk, ghosts)| {
-            let mut cells = layer_grid.walk_cells();
+        .for_each(|(chunk, out)| {
+            let mut cells = boundary_grid.walk_cells();
             let mut cached: Option<(usize, CellBlock)> = None;
-            for (k, ghost) in ghosts.iter_mut().enumerate() {
+            for (k, o) in out.iter_mut().enumerate() {
                 let b = chunk * MIN_CHUNK + k;
                 let cell = cells.cell_of(b);
                 let block = match cached {
                     Some((c, block)) if c == cell => block,
                     _ => {
-                        let block = fluid_grid.cells_around(layer_grid.coord(cell));
+                        let block = fluid_grid.cells_around(boundary_grid.coord(cell));
                         cached = Some((cell, block));
                         block
                     }
                 };
-                let (xb, vb) = (layer_x[b], layer_v.get(b).copied().unwrap_or_default());
-                let (mut sw, mut swv) = (0.0_f32, Vector3::zeros());
-                fluid_grid.for_each_point_in(&block, |j| {
-                    let r2 = (x[j] - xb).norm_squared();
-                    if r2 < p.h2 {
-                        let w = p.kernel.w(r2.sqrt());
-                        sw += w;
-                        swv += v[j] * w;
-                    }
-                });
-                *ghost = if sw > 0.0 { vb * 2.0 - swv / sw } else { vb };
+                f(b, &block, o);
             }
         });
 }
@@ -628,44 +642,26 @@ pub(crate) fn boundary_reactions(
     boundary_volume: &[f32],
     forces: &mut [Vector3<f32>],
 ) {
-    forces
-        .par_chunks_mut(MIN_CHUNK)
-        .enumerate()
-        .for_each(|(chunk, forces)| {
-            // A body's particles are sampled surface by surface, so neighbours in index
-            // order mostly share a cell: its block of fluid cells is looked up once.
-            let mut cached: Option<(usize, CellBlock)> = None;
-            for (k, force) in forces.iter_mut().enumerate() {
-                let b = chunk * MIN_CHUNK + k;
-                let cell = boundary_grid.cell_of(b);
-                let block = match cached {
-                    Some((c, block)) if c == cell => block,
-                    _ => {
-                        let block = fluid_grid.cells_around(boundary_grid.coord(cell));
-                        cached = Some((cell, block));
-                        block
-                    }
-                };
-                let mut f = Vector3::zeros();
-                fluid_grid.for_each_point_in(&block, |i| {
-                    if let Some(a) = boundary_pair_acceleration(
-                        p,
-                        &x[i],
-                        &v[i],
-                        v_newtonian.get(i).unwrap_or(&v[i]),
-                        density[i],
-                        pressure_term[i],
-                        &boundary_x[b],
-                        &boundary_v[b],
-                        boundary_ghost.get(b).unwrap_or(&boundary_v[b]),
-                        boundary_volume[b],
-                    ) {
-                        f -= a * p.mass;
-                    }
-                });
-                *force = f;
+    per_boundary_particle(boundary_grid, fluid_grid, forces, |b, block, force| {
+        let mut f = Vector3::zeros();
+        fluid_grid.for_each_point_in(block, |i| {
+            if let Some(a) = boundary_pair_acceleration(
+                p,
+                &x[i],
+                &v[i],
+                v_newtonian.get(i).unwrap_or(&v[i]),
+                density[i],
+                pressure_term[i],
+                &boundary_x[b],
+                &boundary_v[b],
+                boundary_ghost.get(b).unwrap_or(&boundary_v[b]),
+                boundary_volume[b],
+            ) {
+                f -= a * p.mass;
             }
         });
+        *force = f;
+    });
 }
 
 #[cfg(test)]
