@@ -56,8 +56,9 @@ pub struct Dfsph {
     /// The constant-density solve stops when the average compression predicted at the
     /// step's end, `(ρ* − ρ0)⁺/ρ0` over the fluid, is at most this. Default 10⁻⁴.
     pub density_tolerance: f32,
-    /// Most conjugate-gradient updates of each solve per step; a step that reaches it goes on
-    /// with the pressure it has (its [`crate::StepInfo`] shows the counts). Default 100.
+    /// Most conjugate-gradient updates of each pressure solve per step; a step that reaches it
+    /// goes on with the pressure it has (its [`crate::StepInfo`] shows the counts). Default
+    /// 100. The implicit viscosity has its own cap, [`crate::dfsph::VISCOSITY_MAX_ITERATIONS`].
     pub max_iterations: u32,
 }
 
