@@ -96,7 +96,7 @@
 use crate::CubicSpline;
 use crate::Grid;
 use crate::lanes::{self, CellReach, GridColumns, LANES, Lane, Packed};
-use crate::wcsph::{self, MIN_CHUNK, Neighbourhood, Params};
+use crate::wcsph::{MIN_CHUNK, Neighbourhood, Params};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::cell::RefCell;
@@ -580,6 +580,8 @@ fn pressure_velocity(s_lists: &Lists, kappa: &[f32], dt: f32, dv: &mut [Vector3<
 /// neighbour lists instead of the grid, added to `acc`. The same pair term with the same
 /// stored `∇W_ij`, so it stays antisymmetric; it visits the about 28 neighbours of a particle
 /// instead of the about 160 candidates a lane pass packs, and needs no kernel evaluation.
+/// The Newtonian viscosity is not here, whatever `p.nu`: DFSPH solves it implicitly after
+/// this pass ([`viscosity_solve`]).
 pub(crate) fn add_fluid_forces(
     p: &Params,
     s: &Scratch,
@@ -589,26 +591,7 @@ pub(crate) fn add_fluid_forces(
     pressure_term: &[f32],
     acc: &mut [Vector3<f32>],
 ) {
-    if p.nu > 0.0 {
-        fluid_forces::<true>(p, s, x, v, density, pressure_term, acc);
-    } else {
-        fluid_forces::<false>(p, s, x, v, density, pressure_term, acc);
-    }
-}
-
-/// [`add_fluid_forces`], with the Newtonian viscosity's term ([`wcsph::newtonian_pi`]) where
-/// `NEWTONIAN`.
-fn fluid_forces<const NEWTONIAN: bool>(
-    p: &Params,
-    s: &Scratch,
-    x: &[Vector3<f32>],
-    v: &[Vector3<f32>],
-    density: &[f32],
-    pressure_term: &[f32],
-    acc: &mut [Vector3<f32>],
-) {
     let (visc, eps) = (p.viscosity(), p.viscosity_softening());
-    let newtonian = p.newtonian();
     acc.par_chunks_mut(CHUNK)
         .zip(s.lists.par_iter())
         .enumerate()
@@ -625,11 +608,6 @@ fn fluid_forces<const NEWTONIAN: bool>(
                     let vx = (vi - v[j]).dot(&d);
                     // Only approaching pairs are damped: `min(v_ij·x_ij, 0)`.
                     let pi = -visc * vx.min(0.0) / ((rho_i + density[j]) * (r2 + eps));
-                    let pi = if NEWTONIAN {
-                        pi + wcsph::newtonian_pi(newtonian, eps, rho_i, density[j], r2, vx)
-                    } else {
-                        pi
-                    };
                     let s = p.mass * (pr_i + pressure_term[j] + pi);
                     f[0] -= g[0] * s;
                     f[1] -= g[1] * s;
@@ -677,7 +655,7 @@ pub const IMPLICIT_VISCOSITY_LIMIT: f32 = 1e5;
 /// The fluid pairs' Newtonian term at particle `i` (the `k`-th of its chunk's `list`) for
 /// the velocities `u`: `Σ_j c_ij ((u_i − u_j)·x_ij) ∇W_ij` with
 /// `c_ij = 4(d+2)ν m/((ρ_i + ρ_j)(|x_ij|² + 0.01h²))`, the acceleration of
-/// [`wcsph::newtonian_pi`] over the stored `∇W_ij`; and its diagonal block
+/// [`crate::wcsph`]'s notes over the stored `∇W_ij`; and its diagonal block
 /// `Σ_j c_ij ∇W_ij x_ijᵀ` where `BLOCK`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
@@ -712,7 +690,7 @@ fn viscous_sum<const BLOCK: bool>(
 /// `M_i = Σ_b c_ib ∇W_ib x_ibᵀ` and `q_i = Σ_b c_ib (g_b·x_ib) ∇W_ib` with
 /// `c_ib = 2(d+2)ν_b Ψ_b/(ρ_i (|x_ib|² + 0.01h²))` and `g_b` the boundary particle's no-slip
 /// velocity, so that the Newtonian boundary acceleration of
-/// [`wcsph::boundary_pair_acceleration`] at velocity `v_i` is `M_i v_i − q_i`. Constant
+/// `wcsph::boundary_pair_acceleration` at velocity `v_i` is `M_i v_i − q_i`. Constant
 /// through the solve: the no-slip velocities are the step's start's.
 pub(crate) fn viscous_walls(
     p: &Params,
@@ -764,7 +742,7 @@ pub(crate) fn viscous_walls(
 
 /// The Newtonian viscosity solved implicitly (Weiler, Koschier, Brand & Bender 2018, "A
 /// physically consistent implicit viscosity solver for SPH fluids", whose Laplacian is this
-/// crate's, [`wcsph`]'s notes): the velocities `u` with `u = v* + Δt a(u)`, where `v*` are the
+/// crate's, [`crate::wcsph`]'s notes): the velocities `u` with `u = v* + Δt a(u)`, where `v*` are the
 /// velocities `v` after the step's other forces and `a` the Newtonian acceleration, fluid
 /// pairs and (with `walls`, from [`viscous_walls`]) boundary; backward Euler, stable at any
 /// step. The system `(I − Δt ∂a/∂u) u = v* − Δt q` is symmetric positive definite (each

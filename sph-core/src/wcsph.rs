@@ -87,7 +87,7 @@ impl Params {
         2.0 * self.alpha * self.h * self.speed_of_sound
     }
 
-    /// `4(d+2)ν = 20ν`, the factor of the Newtonian pair term (see [`newtonian_pi`]).
+    /// `4(d+2)ν = 20ν`, the factor of the Newtonian pair term `Π^ν_ij` (the module's notes).
     #[inline]
     pub fn newtonian(&self) -> f32 {
         20.0 * self.nu
@@ -249,7 +249,7 @@ pub(crate) fn density_pressure(
 /// and `ν = α_b h c/(2ρ_i)` (Akinci 2012, eqs. 11–12), and where `ν_b > 0` the Newtonian
 /// boundary viscosity, `−Ψ_b Π^ν_ib ∇W_ib` with
 /// `Π^ν_ib = −2(d+2)ν_b (v_ib·x_ib)/(ρ_i (|x_ib|² + 0.01h²))` on every pair: the fluid pair
-/// term of [`newtonian_pi`] with `Ψ_b` for `m_j`, `ρ_i` for `ρ_j` and the boundary particle's
+/// term `Π^ν_ij` (the module's notes) with `Ψ_b` for `m_j`, `ρ_i` for `ρ_j` and the boundary particle's
 /// no-slip velocity `ghost_b` ([`ghost_velocities`]) for `v_j`: the boundary particle stands
 /// for the fluid it displaces, as in Akinci's density. The term is central, and the body
 /// feels the opposite force. It takes particle `i`'s velocity as `vi_newtonian` (DFSPH's
@@ -375,23 +375,9 @@ fn pack_forces(
     pk.cell = Some(cell);
 }
 
-/// The Newtonian viscosity's pair term `Π^ν_ij` (the module's notes), from
-/// [`Params::newtonian`], the softening `0.01h²`, both densities, `|x_ij|²` and `v_ij·x_ij`.
-#[inline(always)]
-pub(crate) fn newtonian_pi(
-    newtonian: f32,
-    eps: f32,
-    rho_i: f32,
-    rho_j: f32,
-    r2: f32,
-    vx: f32,
-) -> f32 {
-    -newtonian * vx / ((rho_i + rho_j) * (r2 + eps))
-}
-
 /// The fluid part of particle `i`'s acceleration over packed candidates (see
 /// [`accelerations`]); with `NEWTONIAN`, the Newtonian viscosity's term too, in the lane form
-/// of [`newtonian_pi`].
+/// of the module's `Π^ν_ij`.
 #[inline]
 #[allow(clippy::too_many_arguments)]
 fn fluid_acceleration<const NEWTONIAN: bool>(
@@ -497,7 +483,7 @@ fn boundary_acceleration<const NEWTONIAN: bool>(
 /// 2007, eq. 6), Monaghan's artificial viscosity `−Σ_j m Π_ij ∇W_ij` with
 /// `Π_ij = −ν (v_ij·x_ij)/(|x_ij|² + 0.01h²)` for approaching pairs and
 /// `ν = 2αhc/(ρ_i + ρ_j)` (Becker & Teschner 2007, eqs. 10–11; `h` is our support radius),
-/// the Newtonian viscosity's `Π^ν_ij` where `ν > 0` ([`newtonian_pi`]), and the boundary
+/// the Newtonian viscosity's `Π^ν_ij` where `ν > 0` (the module's notes), and the boundary
 /// terms. Each pair term is written so that the `j → i` term is the exact
 /// negation of the `i → j` term, so momentum is conserved to round-off. (A particle's own
 /// term, and that of any pair at distance 0, vanishes: `∇W(0) = 0`.)

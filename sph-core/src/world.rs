@@ -1890,16 +1890,11 @@ mod tests {
     /// DFSPH's force pass, with the fluid pairs taken from its neighbour lists, against the
     /// grid's lane pass over every candidate (itself checked against brute force above):
     /// pressure terms and viscosities, with the disordered world's approaching and receding
-    /// pairs, equal to `f32` round-off; without and with the Newtonian viscosities.
+    /// pairs, equal to `f32` round-off. (The Newtonian viscosity is solved implicitly, not in
+    /// this pass: `dfsph_implicit_viscosity_is_backward_euler_of_the_explicit_term`.)
     #[test]
     fn dfsph_force_pass_over_the_lists_matches_the_grid_pass() {
-        for nu in [0.0, 0.2] {
-            dfsph_force_pass_matches_with(nu);
-        }
-    }
-
-    fn dfsph_force_pass_matches_with(nu: f32) {
-        let (w, rho, s) = dfsph_world_with(nu);
+        let (w, rho, s) = dfsph_world();
         let n = w.positions.len();
         let pr: Vec<f32> = (0..n).map(|i| 1e-3 * ((i * 7919) % 13) as f32).collect();
         let nb = neighbourhood(&w.grid, &w.boundary, &w.ghosts);
