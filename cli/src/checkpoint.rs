@@ -9,7 +9,8 @@
 //! digit goes up, and a checkpoint of another format is refused by name instead of read
 //! misaligned. Format 2 (2026-12-17) added `sph_core::Config::kinematic_viscosity`, format 3
 //! (the same day) `sph_core::Config::boundary_kinematic_viscosity`, format 4 (the same day)
-//! `sph_core::StepInfo::viscosity_iterations` (the steps of the frame under way).
+//! `sph_core::StepInfo::viscosity_iterations` (the steps of the frame under way), format 5
+//! (the same day) the implicit viscosity's warm start in `sph_core::WorldState`.
 
 use crate::frames::FrameSteps;
 use crate::sim::SimulationState;
@@ -23,7 +24,7 @@ use std::time::Duration;
 /// format, and may be replaced by a new one.
 const KIND: &[u8; 7] = b"SPHCKPT";
 /// This build's format.
-const FORMAT: u8 = b'4';
+const FORMAT: u8 = b'5';
 
 /// How the run records, kept so that `--resume` continues it the same way.
 #[derive(Clone, Debug, Serialize, Deserialize)]

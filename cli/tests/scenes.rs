@@ -843,16 +843,16 @@ fn ctrl_c_writes_a_checkpoint_that_resumes() {
 #[test]
 fn damaged_checkpoints_are_refused() {
     let bad = temp("bad.ckpt");
-    std::fs::write(&bad, b"SPHCKPT4 but then nothing sensible").unwrap();
+    std::fs::write(&bad, b"SPHCKPT5 but then nothing sensible").unwrap();
     let o = sph().args(["run", "--resume"]).arg(&bad).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("bad.ckpt"), "{err}");
-    // Checkpoints of the formats before `kinematic_viscosity`, `boundary_kinematic_viscosity`
-    // and `StepInfo::viscosity_iterations` are refused by their format, not decoded with
-    // their fields out of place.
+    // Checkpoints of the formats before `kinematic_viscosity`, `boundary_kinematic_viscosity`,
+    // `StepInfo::viscosity_iterations` and the viscosity's warm start are refused by their
+    // format, not decoded with their fields out of place.
     let old = temp("old.ckpt");
-    for format in ['1', '2', '3'] {
+    for format in ['1', '2', '3', '4'] {
         let bytes = format!("SPHCKPT{format} and then a payload of format {format}");
         std::fs::write(&old, bytes).unwrap();
         let o = sph().args(["run", "--resume"]).arg(&old).output().unwrap();

@@ -193,6 +193,11 @@ pub(crate) struct ViscousScratch {
     inverse: Vec<Sym3>,
     /// The boundary's part: `M_i = Σ_b c_ib ∇W_ib x_ibᵀ` and `q_i = Σ_b c_ib (g_b·x_ib) ∇W_ib`.
     wall: Vec<(Sym3, Vector3<f32>)>,
+    /// The last solve's velocity change `u − v*`, where the next solve starts (`u = v* +
+    /// warm`); empty where there is none yet (the first step, after fluid was removed). It
+    /// is state, not scratch: it moves with the particles when they are re-sorted and is
+    /// kept in checkpoints.
+    pub warm: Vec<Vector3<f32>>,
 }
 
 /// A symmetric 3 × 3 matrix: `xx, yy, zz, xy, xz, yz`.
@@ -271,6 +276,9 @@ impl Scratch {
         v.product.resize(n, Vector3::zeros());
         v.inverse.resize(n, Sym3::default());
         v.wall.resize(if walls { n } else { 0 }, Default::default());
+        if v.warm.len() != n {
+            v.warm.clear();
+        }
     }
 
     /// The pressure `k` the bodies feel over the step, the projection's total `pressure`
@@ -627,16 +635,17 @@ pub(crate) fn add_fluid_forces(
 /// conserves. At 10⁻³ the square duct of `tests/tests/duct_decay.rs` decayed the same to
 /// three digits and the Taylor–Green cell of `viscous_decay.rs` at 1.06 instead of 1.07
 /// times the exact rate, for 14 updates a step instead of 8.9 on a settling block at
-/// `ν` = 0.05 m²/s (2026-12-17). Neither measure changes with a uniform drift of the fluid,
+/// `ν` = 0.05 m²/s (2026-12-17, each solve started from `u = v*`; started from the last
+/// step's change, 10⁻² takes 4.3 updates and gives the Taylor–Green cell 1.06). Neither measure changes with a uniform drift of the fluid,
 /// which `‖b‖` did (the review measured a 32% error in the change at 10 m/s with a
 /// tolerance on `‖b‖`).
 pub const VISCOSITY_TOLERANCE: f32 = 1e-2;
 
 /// The most updates of one implicit viscosity solve. **\[choice\]** 1,000, apart from
 /// [`crate::Dfsph::max_iterations`]: the updates grow with `√(νΔt)/d` (a block of 29,791
-/// particles settling in a tank, `r` = 5 mm, took 8.9 a step at `ν` = 0.05 m²/s, and with
-/// `ν_b = ν` 9.9, 60, 124 and 162 at 0.05, 1, 10 and 100 m²/s, means over its first 40
-/// steps, 2026-12-17), and a solve stopped short loses exact momentum conservation (a free
+/// particles settling in a tank, `r` = 5 mm, took 4.3 a step at `ν` = 0.05 m²/s, and with
+/// `ν_b = ν` 4.8, 39, 111 and 134 at 0.05, 1, 10 and 100 m²/s, means over its first 40
+/// steps with the warm start, 2026-12-17), and a solve stopped short loses exact momentum conservation (a free
 /// block at `ν` = 100 m²/s stopped at 20 updates lost 7.5·10⁻³ of its angular momentum in 20
 /// steps, against 4.6·10⁻⁸ converged, measured by the review).
 pub const VISCOSITY_MAX_ITERATIONS: u32 = 1000;
@@ -748,9 +757,11 @@ pub(crate) fn viscous_walls(
 /// step. The system `(I − Δt ∂a/∂u) u = v* − Δt q` is symmetric positive definite (each
 /// pair's block `c_ij ∇W_ij x_ijᵀ` is negative semi-definite and shared by `i` and `j`); it is
 /// solved by conjugate gradients preconditioned with the inverse of each particle's 3 × 3
-/// diagonal block (Weiler et al.'s choice), from `u = v*`, until
+/// diagonal block (Weiler et al.'s choice), until
 /// `‖b − A u‖ ≤` [`VISCOSITY_TOLERANCE`]`·max(‖u − v*‖, ‖v* − v̄*‖)` or after
-/// `max_iterations` updates.
+/// `max_iterations` updates. It starts from the last solve's velocity change,
+/// `u = v* + warm`, where `warm` holds one for every particle (as Weiler et al. and
+/// SPlisHSPlasH do), and from `u = v*` otherwise; it leaves `warm = u − v*` for the next.
 ///
 /// **\[choice\]** The forces are then applied in the explicit form at the solution,
 /// `v = v* + Δt a(u)`, not as `v = u`: each pair's force stays equal, opposite and central
@@ -778,30 +789,41 @@ pub(crate) fn viscosity_solve(
         product,
         inverse,
         wall,
+        warm,
     } = viscous;
     let wall: &[(Sym3, Vector3<f32>)] = wall;
     let lists: &[ChunkList] = lists;
-    // The diagonal blocks' inverses, r = b − A v*, z = P⁻¹r, d = z; r·z, ‖r‖².
     let v_star: &[Vector3<f32>] = v;
-    let [mut rz, mut r2, v2, vx, vy, vz] = fold_sums(
+    // The start u₀: v* + warm, or v*.
+    let warm_start = warm.len() == v_star.len();
+    if warm_start {
+        u.par_iter_mut()
+            .zip(v_star.par_iter().zip(warm.par_iter()))
+            .with_min_len(MIN_CHUNK)
+            .for_each(|(u, (v, w))| *u = v + w);
+    } else {
+        u.copy_from_slice(v_star);
+    }
+    // The diagonal blocks' inverses, r = b − A u₀, z = P⁻¹r, d = z; r·z, ‖r‖², ‖u₀ − v*‖².
+    let start: &[Vector3<f32>] = u;
+    let [mut rz, mut r2, v2, vx, vy, vz, mut change2] = fold_sums(
         residual
             .par_chunks_mut(CHUNK)
             .zip(direction.par_chunks_mut(CHUNK))
             .zip(inverse.par_chunks_mut(CHUNK))
-            .zip(u.par_chunks_mut(CHUNK))
             .zip(lists.par_iter())
             .enumerate()
-            .map(|(chunk, ((((r, d), inv), u), list))| {
-                let (mut rz, mut r2, mut v2) = (0.0_f64, 0.0_f64, 0.0_f64);
+            .map(|(chunk, (((r, d), inv), list))| {
+                let (mut rz, mut r2, mut v2, mut change2) = (0.0_f64, 0.0_f64, 0.0_f64, 0.0_f64);
                 let mut sum = Vector3::<f64>::zeros();
-                for (k, (((r, d), inv), u)) in r.iter_mut().zip(d).zip(inv).zip(u).enumerate() {
+                for (k, ((r, d), inv)) in r.iter_mut().zip(d).zip(inv).enumerate() {
                     let i = chunk * CHUNK + k;
                     let mut block = Sym3::default();
-                    let mut a = viscous_sum::<true>(p, list, i, k, x, density, v_star, &mut block);
+                    let mut a = viscous_sum::<true>(p, list, i, k, x, density, start, &mut block);
                     let mut b = v_star[i];
                     if walls {
                         let (m, q) = &wall[i];
-                        a += m.mul(&v_star[i]);
+                        a += m.mul(&start[i]);
                         block.add(m, 1.0);
                         b -= q * dt;
                     }
@@ -809,16 +831,16 @@ pub(crate) fn viscosity_solve(
                     let mut diagonal = Sym3::IDENTITY;
                     diagonal.add(&block, -dt);
                     *inv = diagonal.inverse();
-                    *u = v_star[i];
-                    // r = b − A v* = b − v* + Δt a(v*).
-                    *r = b - v_star[i] + a * dt;
+                    // r = b − A u₀ = b − u₀ + Δt a(u₀).
+                    *r = b - start[i] + a * dt;
                     *d = inv.mul(r);
                     rz += r.dot(d) as f64;
                     r2 += r.norm_squared() as f64;
                     v2 += v_star[i].norm_squared() as f64;
                     sum += v_star[i].cast::<f64>();
+                    change2 += (start[i] - v_star[i]).norm_squared() as f64;
                 }
-                [rz, r2, v2, sum.x, sum.y, sum.z]
+                [rz, r2, v2, sum.x, sum.y, sum.z, change2]
             })
             .collect(),
     );
@@ -828,7 +850,6 @@ pub(crate) fn viscosity_solve(
     let n = v_star.len().max(1) as f64;
     let variation2 = (v2 - (vx * vx + vy * vy + vz * vz) / n).max(0.0);
     let tol2 = (VISCOSITY_TOLERANCE as f64).powi(2);
-    let mut change2 = 0.0;
     let converged = |r2: f64, change2: f64| r2 <= tol2 * f64::max(change2, variation2) || r2 == 0.0;
     let mut iterations = 0;
     while iterations < max_iterations && rz > 0.0 && !converged(r2, change2) {
@@ -892,6 +913,12 @@ pub(crate) fn viscosity_solve(
             .for_each(|(i, d)| *d = inverse[i].mul(&r[i]) + *d * beta);
     }
     let u: &[Vector3<f32>] = u;
+    // The next solve's start.
+    warm.resize(v_star.len(), Vector3::zeros());
+    warm.par_iter_mut()
+        .zip(u.par_iter().zip(v_star.par_iter()))
+        .with_min_len(MIN_CHUNK)
+        .for_each(|(w, (u, v))| *w = u - v);
     if !converged(r2, change2) {
         // Not converged: the explicit form at `u` would add the residual `r = v* + Δt a(u) − u`
         // to the velocities, unbounded at a step past the explicit term's stability; `u` is

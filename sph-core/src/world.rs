@@ -192,6 +192,10 @@ pub struct WorldState {
     /// whose pressures follow from the positions.
     #[serde(default)]
     pressures: Vec<f32>,
+    /// DFSPH's last implicit viscosity change, where the next solve starts; empty with WCSPH,
+    /// without a Newtonian viscosity and before the first step.
+    #[serde(default)]
+    viscous_warm_start: Vec<Vector3<f32>>,
     boundary: BoundaryState,
     time: f64,
     steps: u64,
@@ -210,6 +214,7 @@ impl World {
                 Solver::Wcsph => Vec::new(),
                 Solver::Dfsph(_) => self.pressure_terms.clone(),
             },
+            viscous_warm_start: self.solve.viscous.warm.clone(),
             boundary: self.boundary.state(),
             time: self.time,
             steps: self.steps,
@@ -223,8 +228,16 @@ impl World {
             Solver::Wcsph => state.pressures.is_empty(),
             Solver::Dfsph(_) => state.pressures.len() == state.positions.len(),
         };
+        let warm_fits = match state.config.solver {
+            Solver::Wcsph => state.viscous_warm_start.is_empty(),
+            Solver::Dfsph(_) => {
+                state.viscous_warm_start.is_empty()
+                    || state.viscous_warm_start.len() == state.positions.len()
+            }
+        };
         if state.velocities.len() != state.positions.len()
             || !pressures_fit
+            || !warm_fits
             || !state.boundary.is_consistent()
         {
             return Err(ConfigError::new(
@@ -243,6 +256,7 @@ impl World {
         if !state.pressures.is_empty() {
             world.pressure_terms = state.pressures;
         }
+        world.solve.viscous.warm = state.viscous_warm_start;
         world.time = state.time;
         world.steps = state.steps;
         world.frames = state.frames;
@@ -640,6 +654,7 @@ impl World {
         retain(&mut self.densities, &keep);
         retain(&mut self.pressure_terms, &keep);
         self.displaced = false;
+        self.solve.viscous.warm.clear();
         if matches!(self.config.solver, Solver::Dfsph(_)) {
             self.solve.resize(self.positions.len());
         }
@@ -1227,12 +1242,16 @@ impl World {
             &mut []
         };
         let moved = !u.is_empty();
+        // The implicit viscosity's warm start, when a step left one.
+        let w: &mut [Vector3<f32>] = &mut self.solve.viscous.warm;
+        let warm = !w.is_empty();
         for start in 0..perm.len() {
             if perm.is_marked(start) {
                 continue;
             }
             let first = (x[start], v[start], a[start], d[start], pt[start]);
             let first_u = if moved { u[start] } else { Vector3::zeros() };
+            let first_w = if warm { w[start] } else { Vector3::zeros() };
             let mut k = start;
             loop {
                 perm.mark(k);
@@ -1242,11 +1261,17 @@ impl World {
                     if moved {
                         u[k] = first_u;
                     }
+                    if warm {
+                        w[k] = first_w;
+                    }
                     break;
                 }
                 (x[k], v[k], a[k], d[k], pt[k]) = (x[src], v[src], a[src], d[src], pt[src]);
                 if moved {
                     u[k] = u[src];
+                }
+                if warm {
+                    w[k] = w[src];
                 }
                 k = src;
             }
@@ -1335,6 +1360,74 @@ fn first_non_finite(v: &[f32]) -> Option<usize> {
 mod tests {
     use super::*;
     use crate::Aabb;
+
+    /// DFSPH's implicit viscosity starts each solve from the last one's change, which the
+    /// state carries (with the particles in their re-sorted order): a viscous world restored
+    /// mid-run continues exactly; restored without it, it would not.
+    #[test]
+    fn a_viscous_dfsph_state_restores_its_warm_start_and_continues_exactly() {
+        let mut config = Config::new(0.02, Aabb::new([0.0; 3], [0.6, 0.5, 0.3]));
+        config.fluid = vec![Aabb::new([0.0; 3], [0.3, 0.3, 0.3])];
+        config.kinematic_viscosity = 0.02;
+        config.boundary_kinematic_viscosity = 0.01;
+        config.solver = Solver::Dfsph(Default::default());
+        let mut world = World::new(config).unwrap();
+        let mut updates = 0;
+        for _ in 0..8 {
+            updates += world.step().unwrap().viscosity_iterations;
+        }
+        assert!(
+            updates > 8,
+            "{updates} viscosity updates: nothing to warm-start"
+        );
+        let state = world.state();
+        assert_eq!(state.viscous_warm_start.len(), world.positions().len());
+        let mut restored = World::from_state(state.clone()).expect("restores");
+        let mut cold = state;
+        cold.viscous_warm_start.clear();
+        let mut cold = World::from_state(cold).expect("restores");
+        let (mut warm_updates, mut cold_updates) = (0, 0);
+        for _ in 0..5 {
+            warm_updates += world.step().unwrap().viscosity_iterations;
+            restored.step().unwrap();
+            cold_updates += cold.step().unwrap().viscosity_iterations;
+        }
+        assert_eq!(world.positions(), restored.positions());
+        assert_eq!(world.velocities(), restored.velocities());
+        assert_ne!(
+            world.velocities(),
+            cold.velocities(),
+            "the warm start made no difference"
+        );
+        println!("5 steps: {warm_updates} updates warm, {cold_updates} cold-started");
+        assert!(
+            warm_updates < cold_updates,
+            "{warm_updates} against {cold_updates}"
+        );
+        // It stays with its particles through the re-sort, here of the arrays reversed.
+        let mut w = World::from_state(world.state()).unwrap();
+        let key = |x: &Vector3<f32>| x.map(f32::to_bits);
+        let before: std::collections::HashMap<_, _> = w
+            .positions
+            .iter()
+            .zip(&w.solve.viscous.warm)
+            .map(|(x, c)| (key(x), *c))
+            .collect();
+        w.positions.reverse();
+        w.velocities.reverse();
+        w.solve.viscous.warm.reverse();
+        w.sort_and_rebuild(true);
+        assert!(
+            w.positions
+                .iter()
+                .zip(&w.solve.viscous.warm)
+                .all(|(x, c)| before[&key(x)] == *c)
+        );
+        // A warm start of the wrong length is refused.
+        let mut state = world.state();
+        state.viscous_warm_start.pop();
+        assert!(World::from_state(state).is_err());
+    }
 
     /// A step leaves particles in the wall layer, just outside the domain's faces; a world
     /// saved then restores and continues exactly (restoring once refused such a state, so an
@@ -1852,8 +1945,50 @@ mod tests {
             .sqrt();
         assert!(explicit_change > scale, "{explicit_change} against {scale}");
 
+        // Warm-started from that change, a solve over the next step's v* (here v* after a
+        // velocity change of 1% of it) reaches the same fixed point in fewer updates.
+        let warm_change: Vec<Vector3<f32>> = (0..n).map(|i| u[i] - v_star[i]).collect();
+        assert_eq!(s.viscous.warm, warm_change, "the warm start left");
+        let next: Vec<Vector3<f32>> = (0..n)
+            .map(|i| v_star[i] + v_star[(i * 7919) % n] * 0.01)
+            .collect();
+        let solve_next = |s: &mut dfsph::Scratch, warm: bool| {
+            if !warm {
+                s.viscous.warm.clear();
+            } else {
+                s.viscous.warm.clone_from(&warm_change);
+            }
+            let mut v = next.clone();
+            let its = dfsph::viscosity_solve(&w.params, s, x, &rho, &mut v, true, dt, 500);
+            (its, s.viscous.solution.clone())
+        };
+        let (cold_its, cold) = solve_next(&mut s, false);
+        let (warm_its, warm) = solve_next(&mut s, true);
+        let a_warm = acceleration(&warm);
+        let mut warm_fixed_point = 0.0_f32;
+        for i in 0..n {
+            warm_fixed_point += (warm[i] - (next[i] + a_warm[i] * dt)).norm_squared();
+        }
+        let next_change = (0..n)
+            .map(|i| (cold[i] - next[i]).norm_squared())
+            .sum::<f32>()
+            .sqrt();
+        let warm_fixed_point = warm_fixed_point.sqrt() / next_change;
+        println!(
+            "next step: {cold_its} updates cold, {warm_its} warm, fixed point {warm_fixed_point}"
+        );
+        assert!(
+            warm_fixed_point < 1.5 * dfsph::VISCOSITY_TOLERANCE,
+            "warm: u − (v* + Δt a(u)): {warm_fixed_point} of |u − v*|"
+        );
+        assert!(
+            warm_its < cold_its,
+            "{warm_its} updates warm, {cold_its} cold"
+        );
+
         // Stopped after one update, far from its tolerance, the solve leaves its solution,
         // not the explicit form, which would add the whole residual.
+        s.viscous.warm.clear();
         let mut v1 = v_star.clone();
         let one = dfsph::viscosity_solve(&w.params, &mut s, x, &rho, &mut v1, true, dt, 1);
         assert_eq!(one, 1);
@@ -1871,6 +2006,7 @@ mod tests {
         let fluid_change = |drift: Vector3<f32>, s: &mut dfsph::Scratch| {
             let start: Vec<Vector3<f32>> = v_star.iter().map(|v| v + drift).collect();
             let mut v = start.clone();
+            s.viscous.warm.clear();
             dfsph::viscosity_solve(&w.params, s, x, &rho, &mut v, false, dt, 1000);
             (0..n).map(|i| v[i] - start[i]).collect::<Vec<_>>()
         };

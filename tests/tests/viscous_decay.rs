@@ -18,7 +18,7 @@
 //! floor and the free surface (which have no viscous term beyond the fluid) take over:
 //! measured 2026-12-17 over 0.2–1.2 s, 0.76 (DFSPH) and 0.79 (WCSPH) times the exact rate,
 //! against 1.07 and 1.08 over the first 0.4 s (DFSPH solves the term implicitly, WCSPH
-//! applies it explicitly). With the term's factor changed, twice too strong gave 1.81 and
+//! applies it explicitly; 1.06 for DFSPH since its solve starts from the last step's change). With the term's factor changed, twice too strong gave 1.81 and
 //! 1.82 and half as strong 0.62 and 0.64: both fall outside.
 
 use sph_core::nalgebra::Vector3;
