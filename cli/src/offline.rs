@@ -90,9 +90,15 @@ pub fn rerun_config(input: &Path, flags: &DiffuseArgs) -> Result<Option<DiffuseC
 
 pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
     let recording = Recording::open(input)?;
-    if !sph_io::files::same_file(input, output) {
-        sph_io::files::check_recording_replaceable(output).map_err(anyhow::Error::msg)?;
+    // No command writes over its input: the re-run would replace the recording's own
+    // `/diffuse` channel, which nothing could give back.
+    if sph_io::files::same_file(input, output) {
+        bail!(
+            "--output {} is the input recording; write the re-run to another file",
+            output.display()
+        );
     }
+    sph_io::files::check_recording_replaceable(output).map_err(anyhow::Error::msg)?;
     let mut scene = recorded_scene(input, &recording)?;
     let fluid_config = scene
         .resolve("recording", Path::new("."))

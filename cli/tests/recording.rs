@@ -554,6 +554,24 @@ fn outputs_never_replace_inputs_or_files_of_another_kind() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(copy.exists(), "the input was consumed");
+    // Nor over the input itself, however it is spelled (it replaced the recording's own
+    // `/diffuse` channel).
+    let before = std::fs::read(&rec).unwrap();
+    let o = sph()
+        .arg("diffuse")
+        .arg(&rec)
+        .arg("-o")
+        .arg(dir.join("sub/../g.mcap"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--output") && err.contains("input"), "{err}");
+    assert_eq!(
+        std::fs::read(&rec).unwrap(),
+        before,
+        "the input was rewritten"
+    );
     for cmd in ["diffuse", "repair"] {
         let o = sph()
             .arg(cmd)
