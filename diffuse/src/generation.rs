@@ -253,13 +253,18 @@ pub struct Dropped {
 /// at most `room` of them (the cap). Draws are keyed by `(seed, step, emitter, draw)`, so
 /// both kinds of [`Rates`] give the same particles.
 ///
-/// **\[choice\]** When the emitters ask for `N` particles and there is room for fewer, each
-/// is kept with probability `room/N` (a draw of its own, keyed like the others), and the few
-/// that a high draw leaves over the room are cut from the end. Keeping the first `room`
-/// would let only the emitters first in the fluid's Z-order, one corner of the flow, emit
-/// once a scene runs at its cap; keeping every `N/room`-th aliases with a lattice of
-/// emitters. The counts are found first and only the kept particles are placed, so the
-/// memory does not grow with `k_max`. A particle placed inside a body is left out.
+/// **\[choice\]** When the emitters ask for `N` particles and there is room for fewer, the
+/// `room` particles with the lowest thinning draws (a draw of each particle's own, keyed like
+/// the others; ties go to the lower emitter and index) are kept: a uniformly random subset
+/// of exactly `room`, whatever the emitters' order. Keeping the first `room` would let only
+/// the emitters first in the fluid's Z-order, one corner of the flow, emit once a scene runs
+/// at its cap; keeping every `N/room`-th aliases with a lattice of emitters; keeping each
+/// with probability `room/N` and cutting what a high draw leaves over the room from the end
+/// (as before 2026-12-17) gave the last tenth of the emitters 0.58 of the first tenth's share
+/// at a room of 5 a step, which is what a scene at its cap has (a review's probe). The
+/// counts are found first and only the kept particles are placed, so the memory does not
+/// grow with `k_max` (the selection holds about `room` draws). A particle placed inside a
+/// body is left out.
 pub fn emit(
     fluid: &FluidState,
     config: &DiffuseConfig,
@@ -301,10 +306,13 @@ pub fn emit(
         .collect();
     let asked: u64 = counts.iter().map(|&(_, n)| n as u64).sum();
     let room = room as u64;
-    let keep = if asked > room {
-        room as f64 / asked as f64
+    let thinning = |s: &Stream, i: u32, p: u32| (s.uniform(u64::MAX - p as u64).to_bits(), i, p);
+    let cutoff = if asked > room {
+        Some(cutoff(&counts, room as usize, |i, p| {
+            thinning(&Stream::new(config.seed, step, i as u64), i, p)
+        }))
     } else {
-        1.0
+        None
     };
     let r = fluid.particle_radius;
     let chunks: Vec<(Vec<NewParticle>, Dropped)> = counts
@@ -317,12 +325,14 @@ pub fn emit(
                 let vf = fluid.velocities[i];
                 // x_f(t) = x_f(t + Δt) − Δt·v_f, with the step's velocities.
                 let x_prev = fluid.positions[i] - vf * dt;
-                for p in 0..n as u64 {
-                    // The thinning draw, numbered from the top: apart from the placement's.
-                    if keep < 1.0 && s.uniform(u64::MAX - p) as f64 >= keep {
+                for p in 0..n {
+                    if let Some(cut) = cutoff
+                        && cut.is_none_or(|cut| thinning(&s, i as u32, p) > cut)
+                    {
                         dropped.capped += 1;
                         continue;
                     }
+                    let p = p as u64;
                     let d = |q: u64| s.uniform(1 + 4 * p + q);
                     let Some((position, velocity)) =
                         place(&x_prev, &vf, dt, r, config.emission_range, d(0), d(1), d(2))
@@ -355,9 +365,48 @@ pub fn emit(
         dropped.capped += d.capped;
         dropped.inside_body += d.inside_body;
     }
-    dropped.capped += out.len().saturating_sub(room as usize) as u64;
-    out.truncate(room as usize);
+    debug_assert!(out.len() as u64 <= room);
     dropped
+}
+
+/// The key of a thinning draw: its value's bits (which order as the values do, in [0, 1)),
+/// the emitter and the particle's index there.
+type DrawKey = (u32, u32, u32);
+
+/// The `room`-th lowest of the thinning draws `draw(emitter, index)` of the particles
+/// `counts` asks for (more than `room` of them): those up to it are kept. `None` for no room.
+/// Only draws under a bound that `room` of them pass with near certainty are collected, the
+/// bound doubled until enough do, so the selection holds about `room` keys.
+fn cutoff(
+    counts: &[(u32, u32)],
+    room: usize,
+    draw: impl Fn(u32, u32) -> DrawKey + Sync,
+) -> Option<DrawKey> {
+    if room == 0 {
+        return None;
+    }
+    let asked: u64 = counts.iter().map(|&(_, n)| n as u64).sum();
+    let room_f = room as f64;
+    let mut bound = ((room_f + 4.0 * room_f.sqrt() + 16.0) / asked as f64).min(1.0);
+    loop {
+        let limit = bound as f32;
+        let mut keys: Vec<DrawKey> = counts
+            .par_chunks(EMIT_CHUNK)
+            .flat_map_iter(|counts| {
+                let draw = &draw;
+                counts.iter().flat_map(move |&(i, n)| {
+                    (0..n)
+                        .map(move |p| draw(i, p))
+                        .filter(move |k| bound >= 1.0 || f32::from_bits(k.0) < limit)
+                })
+            })
+            .collect();
+        if keys.len() >= room {
+            let (_, nth, _) = keys.select_nth_unstable(room - 1);
+            return Some(*nth);
+        }
+        bound = (2.0 * bound).min(1.0);
+    }
 }
 
 #[cfg(test)]

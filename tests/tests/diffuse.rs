@@ -394,12 +394,8 @@ fn at_the_cap_emission_is_spread_over_all_emitters() {
         room,
         &mut out,
     );
-    // Each kept with probability 1/10: 800 ± 27 kept, cut to the room.
-    assert!(
-        out.len() <= room && out.len() > room * 9 / 10,
-        "{}",
-        out.len()
-    );
+    // Exactly the room is kept.
+    assert_eq!(out.len(), room);
     assert_eq!(dropped.capped as usize, 10 * fluid.len() - out.len());
     // Each eighth of the pool gets its eighth of the room. (Keeping the first particles
     // asked for would fill the room from the first emitters alone.)
@@ -417,6 +413,66 @@ fn at_the_cap_emission_is_spread_over_all_emitters() {
         assert!(
             (n as f64 - share).abs() < 4.0 * share.sqrt(),
             "octant {o}: {n} of {room} ({octants:?})"
+        );
+    }
+}
+
+/// With the little room a scene at its cap has (what the last step deleted, a few particles),
+/// every emitter still gets its share: the kept particles are a uniform choice among all
+/// asked for. (Keeping each with probability room/asked and cutting the excess from the end
+/// gave the last tenth of the emitters in the fluid's order 0.58 of the first tenth's share at
+/// a room of 5, and filled the room 18% short.)
+#[test]
+fn at_the_cap_a_small_room_is_shared_by_all_emitters() {
+    use sph_diffuse::generation::{Rates, emit};
+    let pool = pool();
+    // Slow emitters, so that a particle lies within `r` of its emitter's earlier place and
+    // nearer it than any other emitter (`2r` apart).
+    let v = vec![Vector3::new(1e-3, 0.0, 0.0); pool.state(G).len()];
+    let fluid = FluidState {
+        velocities: &v,
+        ..pool.state(G)
+    };
+    let config = DiffuseConfig {
+        k_max: 1000.0,
+        ..Default::default()
+    };
+    let (n, dt, room, steps) = (fluid.len(), 0.01, 5, 2000);
+    let rates = vec![1.0; n];
+    let earlier: Vec<Vector3<f32>> = (0..n).map(|i| fluid.positions[i] - v[i] * dt).collect();
+    let mut tenths = [0usize; 10];
+    let mut out = Vec::new();
+    for step in 0..steps {
+        let dropped = emit(
+            &fluid,
+            &config,
+            Rates::Known(&rates),
+            dt,
+            step,
+            room,
+            &mut out,
+        );
+        assert_eq!(out.len(), room, "step {step}");
+        assert_eq!(dropped.capped as usize, 10 * n - room);
+        for p in &out {
+            let emitter = (0..n)
+                .min_by(|&a, &b| {
+                    let (da, db) = (
+                        (p.position - earlier[a]).norm(),
+                        (p.position - earlier[b]).norm(),
+                    );
+                    da.total_cmp(&db)
+                })
+                .unwrap();
+            tenths[emitter * 10 / n] += 1;
+        }
+    }
+    // 1000 ± 30 each (binomial); four standard deviations.
+    let share = (room * steps as usize) as f64 / 10.0;
+    for (t, &k) in tenths.iter().enumerate() {
+        assert!(
+            (k as f64 - share).abs() < 4.0 * (share * 0.9).sqrt(),
+            "tenth {t} of the emitters: {k} against {share} ({tenths:?})"
         );
     }
 }
