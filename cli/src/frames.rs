@@ -125,7 +125,11 @@ pub fn frame_of(
         time_ns: seconds_to_ns(world.time()),
         fluid: Some(FluidFrame {
             positions: arrays(world.positions()),
-            velocities: fields.velocity.then(|| arrays(world.velocities())),
+            // The velocities the particles moved with over the step that ended the frame
+            // (`World::step_velocities`): what a renderer's motion blur and the offline
+            // diffuse pass (eq. 23's `v_f(t+Δt)`) need. Under DFSPH they hold all of the
+            // density solve's change, of which the solver's own velocities keep a share.
+            velocities: fields.velocity.then(|| arrays(world.step_velocities())),
             densities: fields.density.then(|| world.densities().to_vec()),
             pressures: fields.pressure.then(|| world.pressures().collect()),
         }),

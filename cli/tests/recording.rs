@@ -593,6 +593,61 @@ fn outputs_never_replace_inputs_or_files_of_another_kind() {
     assert!(leftovers.is_empty(), "{leftovers:?}");
 }
 
+/// Where every frame is one step, the offline pass sees the fluid the live pass saw and
+/// reproduces its `/diffuse` channel exactly, with either solver: the recording holds the
+/// velocities the particles moved with, which eq. 23 and the emitters' earlier places use.
+/// (It recorded DFSPH's own velocities, which keep only part of the density correction, and
+/// the offline pass of a DFSPH run emitted 5 particles in the first step where the live
+/// run emitted 37.)
+#[test]
+fn offline_diffuse_rerun_of_one_step_frames_matches_the_live_run() {
+    // Frames shorter than either solver's steps (WCSPH's about 0.7 ms here).
+    for (solver, fps) in [("wcsph", "2000"), ("dfsph", "1000")] {
+        let src = temp(&format!("offline-live-{solver}.mcap"));
+        let o = sph()
+            .args(["run", "dam-break", "--particle-radius", "0.04"])
+            .args(["--duration", "0.4", "--fps", fps, "--solver", solver])
+            .args(["--quiet", "--k-max", "400", "--out"])
+            .arg(&src)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let live = Recording::open(&src).unwrap().read_all();
+        let steps: Vec<u64> = live.frames.iter().skip(1).map(|f| f.stats.steps).collect();
+        assert!(
+            steps.iter().all(|&n| n == 1),
+            "{solver}: steps a frame {steps:?}"
+        );
+        let out = temp(&format!("offline-rerun-{solver}.mcap"));
+        let o = sph()
+            .arg("diffuse")
+            .arg(&src)
+            .arg("-o")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let rerun = Recording::open(&out).unwrap().read_all();
+        assert_eq!(rerun.frames.len(), live.frames.len());
+        let emitted: usize = live
+            .frames
+            .iter()
+            .map(|f| f.diffuse.as_ref().map_or(0, |d| d.positions.len()))
+            .max()
+            .unwrap();
+        assert!(
+            emitted > 100,
+            "{solver}: {emitted} diffuse particles at most"
+        );
+        for (k, (a, b)) in rerun.frames.iter().zip(&live.frames).enumerate() {
+            assert!(
+                a.diffuse == b.diffuse,
+                "{solver}: frame {k}'s /diffuse differs"
+            );
+        }
+    }
+}
+
 #[test]
 fn offline_diffuse_rerun_rewrites_only_the_diffuse_channel() {
     let src = temp("offline-src.mcap");
