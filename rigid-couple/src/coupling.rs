@@ -253,8 +253,13 @@ impl Coupling {
         fluid
             .remove_fluid(|x| {
                 let p = Vector::new(x.x, x.y, x.z);
+                // Inside by `contains_point`: a triangle mesh's solid distance is its
+                // distance to the surface even inside (parry 0.31), which left the water
+                // inside a torus deeper than its boundary samples.
                 let near_shape = shapes.iter().any(|(pose, shape, aabb)| {
-                    aabb.contains_local_point(p) && shape.distance_to_point(pose, p, true) < r
+                    aabb.contains_local_point(p)
+                        && (shape.contains_point(pose, p)
+                            || shape.distance_to_point(pose, p, true) < r)
                 });
                 near_shape || {
                     let mut near = false;

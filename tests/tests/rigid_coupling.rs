@@ -434,3 +434,38 @@ fn a_decoupled_body_falls_freely_and_the_fluid_no_longer_feels_it() {
     coupling.remove_body(&mut fluid, ball).expect("decoupled");
     coupling.step(&mut fluid).expect("steps again");
 }
+
+/// A triangle-mesh body (a torus or an OBJ mesh in a scene) placed in the water takes the
+/// water inside it away, not only what lies near its surface: a closed mesh 16 spacings
+/// thick in a tank of water. (Triangle meshes' solid distance is their distance to the
+/// surface even inside, so the water deeper inside than the boundary layer once stayed:
+/// 25 m³ in the scene-3 torus at `r` = 0.375.)
+#[test]
+fn a_mesh_body_placed_in_the_water_leaves_no_water_inside() {
+    use rapier3d::parry::shape::{Cuboid, SharedShape, TriMeshFlags};
+    let (mut fluid, mut coupling) = tank(
+        0.0125,
+        [0.5, 0.4, 0.5],
+        Aabb::new([0.0; 3], [0.5, 0.35, 0.5]),
+    );
+    let (vertices, triangles) = Cuboid::new(Vector::new(0.1, 0.1, 0.1)).to_trimesh();
+    let mesh = SharedShape::trimesh_with_flags(vertices, triangles, TriMeshFlags::ORIENTED)
+        .expect("a closed mesh");
+    let (handle, _) = coupling.physics_mut().insert(
+        RigidBodyBuilder::fixed().translation(Vector::new(0.25, 0.17, 0.25)),
+        ColliderBuilder::new(mesh),
+    );
+    let before = fluid.positions().len();
+    coupling
+        .add_body(&mut fluid, "mesh", handle)
+        .expect("coupled");
+    let removed = before - fluid.positions().len();
+    let deepest = deepest_past_layer(&fluid, &coupling, 0);
+    println!("removed {removed}; deepest past the boundary layer {deepest:.4} m");
+    // 0.2 m / 2r = 8 lattice sites a side inside the mesh: 512, and those near its faces.
+    assert!(removed >= 512, "{removed} particles removed");
+    assert!(
+        deepest == 0.0,
+        "water {deepest} m past the mesh's boundary layer"
+    );
+}
