@@ -51,7 +51,8 @@
 //!   were chosen against the hydrostatic column, the Martin–Moyce front and the tank's
 //!   weight, so those tests guard the choices rather than validate them independently.
 //!   The held-out sloshing test (`tests/tests/sloshing.rs`) shows the cost: the tank's first
-//!   mode runs 3.8% fast at every resolution tried, 2.0% with the drift kept whole, where
+//!   mode runs 3.8% fast at every resolution tried (3.2–4.7% since the first step keeps none
+//!   of its correction, `World`), 2.0% with the drift kept whole, where
 //!   WCSPH converges to 0.7% (2026-12-17).
 //! - *Step bound* `Δt ≤` [`STEP_BOUND`]`·√(d/|g|)` besides the CFL condition without the
 //!   speed of sound: the column passes every check at 2.78 ms (`d` = 1 cm) and at 4.17 ms
@@ -114,6 +115,14 @@ pub const ACTIVE_DENSITY: f32 = 0.99;
 
 /// The share of the density solve's velocity change that stays in the velocities.
 pub const DRIFT_KEPT: f32 = 0.5;
+
+/// The density solve's tolerance in a world's first step, which keeps none of its velocity
+/// change (`World`'s first step): it removes the starting lattice's compression there
+/// rather than leave it for later steps, which keep a share of theirs. **\[choice\]**
+/// 10⁻⁶, a hundredth of the default tolerance: 53–73 CG updates in that step for the
+/// reference dam break at `r` = 4 cm and scene 2 at 1 and 2 m, after which the largest
+/// density error was 0.01%, 0.15% and 0.62% (2026-12-17); 10⁻⁷ gave the same speeds at the cap of 100.
+pub const START_DENSITY_TOLERANCE: f32 = 1e-6;
 
 /// `λ` of the step bound `Δt ≤ λ·√(d/|g|)`.
 pub const STEP_BOUND: f32 = 0.09;
@@ -288,12 +297,13 @@ impl Scratch {
     pub fn body_pressure(
         &mut self,
         pressure: &[f32],
+        kept: f32,
     ) -> (&[f32], &[Vector3<f32>], &[Vector3<f32>]) {
         self.residual
             .par_iter_mut()
             .zip(pressure.par_iter().zip(self.drift.par_iter()))
             .with_min_len(MIN_CHUNK)
-            .for_each(|(out, (k, d))| *out = k + DRIFT_KEPT * d);
+            .for_each(|(out, (k, d))| *out = k + kept * d);
         (&self.residual, &self.start_velocity, &self.viscous.solution)
     }
 }

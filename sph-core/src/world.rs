@@ -689,7 +689,9 @@ impl World {
     /// symplectic Euler they are [`World::velocities`]. Under DFSPH the positions move with
     /// the whole of the density solve's velocity change, of which the velocities keep only
     /// [`crate::dfsph::DRIFT_KEPT`], so the two differ by the rest of it. Before the first
-    /// step, and after bodies are added, the velocities.
+    /// step, after it (its density correction relaxes the starting lattice, keeping none of
+    /// its change, and is no motion of the fluid) and after bodies are added, the
+    /// velocities.
     pub fn step_velocities(&self) -> &[Vector3<f32>] {
         if self.displaced {
             &self.solve.projected
@@ -997,14 +999,23 @@ impl World {
             solve,
             dfsph::Constraint::Density,
             dt,
-            settings.density_tolerance,
+            if self.steps == 0 {
+                settings
+                    .density_tolerance
+                    .min(dfsph::START_DENSITY_TOLERANCE)
+            } else {
+                settings.density_tolerance
+            },
             0,
             settings.max_iterations,
         );
         if self.boundary.has_movable() {
             // The bodies feel the pressure the fluid keeps, and the wall friction at the
             // step's start velocities, which the force pass gave the fluid.
-            let (pressure, start_velocity, viscous) = solve.body_pressure(&self.pressure_terms);
+            let kept = self.drift_kept();
+            let solve = &mut self.solve;
+            let (pressure, start_velocity, viscous) =
+                solve.body_pressure(&self.pressure_terms, kept);
             react_on_bodies(
                 p,
                 &self.grid,
@@ -1090,6 +1101,24 @@ impl World {
     /// The CFL step for signal speed `c + v_max` and acceleration `a_max`, with DFSPH's
     /// bound `Δt ≤ λ·√(d/|g|)` ([`crate::dfsph`]) and the viscous bound, cut to the next
     /// frame time.
+    /// The share of the density solve's velocity change that DFSPH's velocities keep:
+    /// [`dfsph::DRIFT_KEPT`], except in a world's first step, which keeps none of it and
+    /// solves to [`dfsph::START_DENSITY_TOLERANCE`]. That solve removes the starting
+    /// lattice's own compression (about 0.5% in the layers along walls, where the lattice and
+    /// the walls' sampling do not match), not one the flow made, so it is a correction of
+    /// positions alone. Kept in part, it became a velocity of that error over `Δt`, and
+    /// left to later steps by the usual tolerance, it became one there: in the first 3.3 ms
+    /// step of scene 2 at `r` = 2 m the fluid reached 3.4 m/s (0.43 on average), and with
+    /// only this step's share dropped 2.6 m/s in the next, against `g·Δt` = 0.033 m/s
+    /// (2026-12-17, found by a review).
+    fn drift_kept(&self) -> f32 {
+        if self.steps == 0 {
+            0.0
+        } else {
+            dfsph::DRIFT_KEPT
+        }
+    }
+
     fn step_size(&self, c: f32, v_max: f32, a_max: f32) -> (f32, bool) {
         let mut dt = cfl_time_step(
             self.config.cfl,
@@ -1136,6 +1165,7 @@ impl World {
             (a, b) => a.or(b),
         };
         if solved {
+            let kept = self.drift_kept();
             // The velocities to keep, into `projected`; swapped with the velocities after the
             // positions have moved with the whole change, which `projected` then holds.
             let v = &self.velocities;
@@ -1144,7 +1174,7 @@ impl World {
                 .par_iter_mut()
                 .enumerate()
                 .with_min_len(MIN_CHUNK)
-                .for_each(|(i, p)| *p += (v[i] - *p) * dfsph::DRIFT_KEPT);
+                .for_each(|(i, p)| *p += (v[i] - *p) * kept);
         }
         let (start, kept) = (&self.solve.start_velocity, &self.solve.projected);
         let (bad_v, bad_x, outside) = self
@@ -1179,7 +1209,9 @@ impl World {
         if solved {
             std::mem::swap(&mut self.velocities, &mut self.solve.projected);
         }
-        self.displaced = solved;
+        // The first step's density correction relaxes the starting lattice (`drift_kept`):
+        // not motion, so the velocities it leaves are the step's.
+        self.displaced = solved && self.steps > 0;
         if let Some(i) = bad_v {
             return Err(self.non_finite(i, "velocity"));
         }
@@ -1360,6 +1392,37 @@ fn first_non_finite(v: &[f32]) -> Option<usize> {
 mod tests {
     use super::*;
     use crate::Aabb;
+
+    /// Water at rest in a closed tank stays at rest through DFSPH's first steps: no speed
+    /// beyond the free fall `g·t` that the solve's free surface allows. The starting
+    /// lattice is 0.74% compressed along the walls here; its correction once stayed in the
+    /// velocities, 1.33 m/s at most and 0.60 m/s on average after the first 3.3 ms step
+    /// (`g·t` = 0.033 m/s), lasting for steps. At `d` = 1 m the correction over `Δt` is large
+    /// beside `g·Δt`, as in the paper's scenes at their default sizes.
+    #[test]
+    fn dfsph_water_at_rest_starts_without_spurious_speed() {
+        let mut config = Config::new(0.5, Aabb::new([0.0; 3], [10.0, 20.0, 10.0]));
+        config.fluid = vec![Aabb::new([0.0; 3], [10.0, 10.0, 10.0])];
+        config.frame_interval = Some(1.0 / 300.0);
+        config.solver = Solver::Dfsph(Default::default());
+        let mut world = World::new(config).unwrap();
+        let n = world.positions().len() as f32;
+        for _ in 0..3 {
+            world.step().unwrap();
+            let gt = 9.81 * world.time() as f32;
+            let speeds = world.velocities().iter().map(|v| v.norm());
+            let max = speeds.clone().fold(0.0, f32::max);
+            let mean = speeds.sum::<f32>() / n;
+            println!(
+                "t {:.4} s: max {max:.4}, mean {mean:.4} m/s; g·t {gt:.4}",
+                world.time()
+            );
+            assert!(
+                max <= 1.1 * gt && mean <= gt,
+                "max {max}, mean {mean} against g·t {gt}"
+            );
+        }
+    }
 
     /// DFSPH's implicit viscosity starts each solve from the last one's change, which the
     /// state carries (with the particles in their re-sorted order): a viscous world restored
@@ -1761,7 +1824,8 @@ mod tests {
 
     /// Under DFSPH the step velocities are the displacement over the step divided by `Δt`
     /// (to the rounding of `x + v·Δt`), through the re-sort after each step, and they differ
-    /// from the kept velocities by the half of the density solve's change not kept.
+    /// from the kept velocities by the half of the density solve's change not kept. After
+    /// the first step, whose correction relaxes the starting lattice, they are the velocities.
     #[test]
     fn dfsph_step_velocities_are_the_displacement_over_the_step() {
         let mut config = Config::new(0.01, Aabb::new([0.0; 3], [0.4, 0.3, 0.1]));
@@ -1773,6 +1837,10 @@ mod tests {
         for step in 0..40 {
             let before = w.positions().to_vec();
             let dt = w.step().unwrap().dt;
+            if step == 0 {
+                assert_eq!(w.step_velocities(), w.velocities());
+                continue;
+            }
             // The particles were re-sorted after the step: match each to where it started.
             let mut plain = Grid::new(w.grid.cell_size());
             plain.build(&before);
@@ -1784,9 +1852,7 @@ mod tests {
                     nearest = nearest.min((y - start).norm());
                 });
                 worst = worst.max(nearest);
-                if step > 0 {
-                    drift = drift.max((u - v).norm() * dt);
-                }
+                drift = drift.max((u - v).norm() * dt);
             }
         }
         println!("start found within {worst:e} m; kept velocities off by up to {drift:e} m a step");

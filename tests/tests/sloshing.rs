@@ -89,7 +89,8 @@ fn sloshing_period(solver: Solver) {
     );
     // Within 5%: the linear theory's own error is below 1% here, and SPH's at six support
     // radii of depth is a few per cent (WCSPH measured −1.6, −0.8 and −0.7% at r = 6, 5 and
-    // 3 mm; DFSPH −3.8, −3.8 and −3.6%).
+    // 3 mm; DFSPH −3.2, −4.7 and −3.8%, and −3.8, −3.8 and −3.6% before its first step kept
+    // none of its density correction, 2026-12-17).
     assert!(
         error.abs() < 0.05,
         "period {measured} s, theory {theory} s: {:+.1}%",
