@@ -360,6 +360,13 @@ pub fn run(mut opts: RunOptions) -> Result<Outcome> {
             resolved.record_every as f64 * sim.fluid.config().frame_interval.unwrap_or(0.0),
             out.display()
         );
+        for (name, across) in thin_bodies(&sim) {
+            say!(
+                "note: body `{name}` is {across:.1} particle spacings across at its thinnest; \
+                 under {THIN_BODY} its buoyancy is resolved only roughly (README, Coupling Rapier bodies): a \
+                 finer --particle-radius resolves it"
+            );
+        }
     }
     let bar = if interactive {
         let bar = ProgressBar::new(frames);
@@ -548,6 +555,36 @@ pub fn run(mut opts: RunOptions) -> Result<Outcome> {
         }
     }
     Ok(outcome)
+}
+
+/// Particle spacings across a floating body below which the fluid's pressure does not
+/// resolve its displaced volume. **\[choice\]** 4: a horizontal cylinder of density 800
+/// (lying in a pool, its rotation held; DFSPH) floated 0.872 submerged at 4 spacings across,
+/// 0.820 at 8 and 0.814 at 16, against 0.8 (2026-12-17).
+const THIN_BODY: f32 = 4.0;
+
+/// The movable bodies thinner than [`THIN_BODY`] spacings, by their colliders' smallest
+/// bounding-box extent in their own frame, with that width in spacings.
+fn thin_bodies(sim: &Simulation) -> Vec<(String, f32)> {
+    let d = 2.0 * sim.fluid.config().particle_radius;
+    let physics = sim.coupling.physics();
+    sim.coupling
+        .bodies()
+        .iter()
+        .filter(|b| b.is_movable())
+        .filter_map(|b| {
+            let across = physics.bodies[b.handle()]
+                .colliders()
+                .iter()
+                .map(|&c| {
+                    let e = physics.colliders[c].shape().compute_local_aabb().extents();
+                    e.x.min(e.y).min(e.z)
+                })
+                .fold(0.0_f32, f32::max)
+                / d;
+            (across < THIN_BODY).then(|| (b.name().to_string(), across))
+        })
+        .collect()
 }
 
 fn save_checkpoint(

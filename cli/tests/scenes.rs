@@ -871,3 +871,26 @@ fn damaged_checkpoints_are_refused() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
 }
+
+/// `sph run` names the movable bodies too thin for their buoyancy to be resolved (under four
+/// particle spacings across): at scene 3's default size its torus (a tube 2.4 spacings
+/// thick) and plate (1.3), not its box (4.0).
+#[test]
+fn the_header_names_bodies_too_thin_for_their_buoyancy() {
+    let out = temp("thin.mcap");
+    let o = sph()
+        .args(["run", "falling-bodies", "--duration", "0.04", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text =
+        String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+    for thin in ["torus", "plate"] {
+        assert!(
+            text.contains(&format!("body `{thin}` is")),
+            "{thin}: {text}"
+        );
+    }
+    assert!(!text.contains("body `box` is"), "{text}");
+}
