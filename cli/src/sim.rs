@@ -456,19 +456,7 @@ fn mesh(
     mut t: Vec<[u32; 3]>,
     key: &str,
 ) -> Result<(SharedShape, Shape), SceneError> {
-    let signed_volume: f32 = t
-        .iter()
-        .filter(|tri| tri.iter().all(|&i| (i as usize) < v.len()))
-        .map(|tri| {
-            let [a, b, c] = tri.map(|i| v[i as usize]);
-            a.dot(b.cross(c))
-        })
-        .sum();
-    if signed_volume < 0.0 {
-        for tri in &mut t {
-            tri.swap(1, 2);
-        }
-    }
+    sph_rigid_couple::orient_outward(&v, &mut t);
     let recorded = Shape::Mesh {
         vertices: v.iter().map(|p| (*p).into()).collect(),
         triangles: t.clone(),

@@ -240,14 +240,17 @@ impl Coupling {
         let d = 2.0 * r;
         let mut sample_grid = sph_core::Grid::new(d);
         sample_grid.build(&world_points);
-        let shapes: Vec<(Pose, SharedShape, rapier3d::parry::bounding_volume::Aabb)> = body
-            .colliders()
-            .iter()
-            .map(|&ch| {
-                let c = &self.physics.colliders[ch];
-                let pose = pose * c.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
-                let aabb = c.shape().compute_aabb(&pose).loosened(r);
-                (pose, c.shared_shape().clone(), aabb)
+        let mut solids = Vec::new();
+        for &ch in body.colliders() {
+            let c = &self.physics.colliders[ch];
+            let pose = pose * c.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
+            solid_parts(pose, c.shared_shape(), &mut solids);
+        }
+        let shapes: Vec<(Pose, SharedShape, rapier3d::parry::bounding_volume::Aabb)> = solids
+            .into_iter()
+            .map(|(pose, shape)| {
+                let aabb = shape.compute_aabb(&pose).loosened(r);
+                (pose, shape, aabb)
             })
             .collect();
         fluid
@@ -255,7 +258,7 @@ impl Coupling {
                 let p = Vector::new(x.x, x.y, x.z);
                 // Inside by `contains_point`: a triangle mesh's solid distance is its
                 // distance to the surface even inside (parry 0.31), which left the water
-                // inside a torus deeper than its boundary samples.
+                // inside a torus deeper than its boundary samples (`solid_parts`).
                 let near_shape = shapes.iter().any(|(pose, shape, aabb)| {
                     aabb.contains_local_point(p)
                         && (shape.contains_point(pose, p)
@@ -509,4 +512,30 @@ impl Coupling {
 
 fn to_na(v: Vector) -> Vector3<f32> {
     Vector3::new(v.x, v.y, v.z)
+}
+
+/// The parts of a collider's shape that [`Coupling::add_body`] tests fluid against, with
+/// their poses: a triangle mesh rebuilt wound outward with pseudo-normals
+/// ([`crate::orient_outward`]), so that `contains_point` answers for it whatever flags and
+/// winding it was built with (without them parry finds no point inside; wound inward, the
+/// points outside); the parts of a compound each so; any other shape as it is. A mesh that
+/// cannot be rebuilt so (not a closed manifold) is tested as it is.
+fn solid_parts(pose: Pose, shape: &SharedShape, out: &mut Vec<(Pose, SharedShape)>) {
+    if let Some(mesh) = shape.as_trimesh() {
+        let vertices = mesh.vertices().to_vec();
+        let mut triangles = mesh.indices().to_vec();
+        crate::orient_outward(&vertices, &mut triangles);
+        let solid = SharedShape::trimesh_with_flags(
+            vertices,
+            triangles,
+            rapier3d::parry::shape::TriMeshFlags::ORIENTED,
+        );
+        out.push((pose, solid.unwrap_or_else(|_| shape.clone())));
+    } else if let Some(compound) = shape.as_compound() {
+        for (part_pose, part) in compound.shapes() {
+            solid_parts(pose * *part_pose, part, out);
+        }
+    } else {
+        out.push((pose, shape.clone()));
+    }
 }

@@ -18,4 +18,4 @@ pub use coupling::{CoupledBody, Coupling};
 pub use error::CouplingError;
 pub use obj::{load_obj, parse_obj, torus};
 pub use rapier3d;
-pub use sampling::{Sampling, sample_shape};
+pub use sampling::{Sampling, orient_outward, sample_shape};

@@ -322,6 +322,26 @@ fn sample_capsule(a: Vector, b: Vector, radius: f32, s: f32, out: &mut Vec<Vecto
     }
 }
 
+/// Turns a closed triangle mesh's triangles outward (each wound anticlockwise seen from
+/// outside), if they are wound the other way round: by the sign of the volume they enclose.
+/// Parry answers whether a point lies inside a mesh (`contains_point`) only for a mesh built
+/// with pseudo-normals (`TriMeshFlags::ORIENTED`) and by its winding.
+pub fn orient_outward(vertices: &[Vector], triangles: &mut [[u32; 3]]) {
+    let signed_volume: f32 = triangles
+        .iter()
+        .filter(|tri| tri.iter().all(|&i| (i as usize) < vertices.len()))
+        .map(|tri| {
+            let [a, b, c] = tri.map(|i| vertices[i as usize]);
+            a.dot(b.cross(c))
+        })
+        .sum();
+    if signed_volume < 0.0 {
+        for tri in triangles {
+            tri.swap(1, 2);
+        }
+    }
+}
+
 /// Samples a closed triangle mesh: its vertices, points along each edge and a barycentric
 /// lattice inside each triangle, all at most `s` apart, then moves every sample `e` inward
 /// along the surface normal (the face's, or the normalised sum of the faces' normals for

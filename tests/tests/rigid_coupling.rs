@@ -436,36 +436,75 @@ fn a_decoupled_body_falls_freely_and_the_fluid_no_longer_feels_it() {
 }
 
 /// A triangle-mesh body (a torus or an OBJ mesh in a scene) placed in the water takes the
-/// water inside it away, not only what lies near its surface: a closed mesh 16 spacings
-/// thick in a tank of water. (Triangle meshes' solid distance is their distance to the
-/// surface even inside, so the water deeper inside than the boundary layer once stayed:
-/// 25 m³ in the scene-3 torus at `r` = 0.375.)
+/// water inside it away, not only what lies near its surface, however the mesh was built:
+/// a closed mesh 16 spacings thick in a tank of water, wound outward with pseudo-normals, as
+/// Rapier builds one by default (no pseudo-normals), and wound inward. (Triangle meshes'
+/// solid distance is their distance to the surface even inside, so the water deeper inside
+/// than the boundary layer once stayed: 25 m³ in the scene-3 torus at `r` = 0.375; and
+/// parry's `contains_point` sees no inside without pseudo-normals, and the outside as inside
+/// for a mesh wound inward.)
 #[test]
 fn a_mesh_body_placed_in_the_water_leaves_no_water_inside() {
     use rapier3d::parry::shape::{Cuboid, SharedShape, TriMeshFlags};
-    let (mut fluid, mut coupling) = tank(
-        0.0125,
-        [0.5, 0.4, 0.5],
-        Aabb::new([0.0; 3], [0.5, 0.35, 0.5]),
-    );
     let (vertices, triangles) = Cuboid::new(Vector::new(0.1, 0.1, 0.1)).to_trimesh();
-    let mesh = SharedShape::trimesh_with_flags(vertices, triangles, TriMeshFlags::ORIENTED)
-        .expect("a closed mesh");
-    let (handle, _) = coupling.physics_mut().insert(
-        RigidBodyBuilder::fixed().translation(Vector::new(0.25, 0.17, 0.25)),
-        ColliderBuilder::new(mesh),
-    );
-    let before = fluid.positions().len();
-    coupling
-        .add_body(&mut fluid, "mesh", handle)
-        .expect("coupled");
-    let removed = before - fluid.positions().len();
-    let deepest = deepest_past_layer(&fluid, &coupling, 0);
-    println!("removed {removed}; deepest past the boundary layer {deepest:.4} m");
-    // 0.2 m / 2r = 8 lattice sites a side inside the mesh: 512, and those near its faces.
-    assert!(removed >= 512, "{removed} particles removed");
-    assert!(
-        deepest == 0.0,
-        "water {deepest} m past the mesh's boundary layer"
-    );
+    let inward: Vec<[u32; 3]> = triangles.iter().map(|&[a, b, c]| [a, c, b]).collect();
+    let meshes = [
+        (
+            "outward",
+            SharedShape::trimesh_with_flags(
+                vertices.clone(),
+                triangles.clone(),
+                TriMeshFlags::ORIENTED,
+            ),
+        ),
+        (
+            "plain",
+            SharedShape::trimesh(vertices.clone(), triangles.clone()),
+        ),
+        (
+            "inward",
+            SharedShape::trimesh_with_flags(vertices.clone(), inward, TriMeshFlags::ORIENTED),
+        ),
+    ];
+    let reference = SharedShape::trimesh_with_flags(
+        vertices.clone(),
+        triangles.clone(),
+        TriMeshFlags::ORIENTED,
+    )
+    .unwrap();
+    let mut counts = Vec::new();
+    for (what, mesh) in meshes {
+        let (mut fluid, mut coupling) = tank(
+            0.0125,
+            [0.5, 0.4, 0.5],
+            Aabb::new([0.0; 3], [0.5, 0.35, 0.5]),
+        );
+        let (handle, _) = coupling.physics_mut().insert(
+            RigidBodyBuilder::fixed().translation(Vector::new(0.25, 0.17, 0.25)),
+            ColliderBuilder::new(mesh.expect("a closed mesh")),
+        );
+        let before = fluid.positions().len();
+        coupling
+            .add_body(&mut fluid, "mesh", handle)
+            .expect("coupled");
+        let removed = before - fluid.positions().len();
+        // Measured against the outward mesh: an inward one reads its outside as inside.
+        let pose = Pose::from_translation(Vector::new(0.25, 0.17, 0.25));
+        let inset = fluid.boundary_inset();
+        let deepest = fluid
+            .positions()
+            .iter()
+            .map(|x| -reference.distance_to_point(&pose, Vector::new(x.x, x.y, x.z), false) - inset)
+            .fold(0.0_f32, f32::max);
+        println!("{what}: removed {removed}; deepest past the boundary layer {deepest:.4} m");
+        // 0.2 m / 2r = 8 lattice sites a side inside the mesh: 512, and those near its faces.
+        assert!(removed >= 512, "{what}: {removed} particles removed");
+        assert!(
+            deepest == 0.0,
+            "{what}: water {deepest} m past the mesh's boundary layer"
+        );
+        counts.push(removed);
+    }
+    // The same water goes, none outside the mesh's reach.
+    assert!(counts.iter().all(|&n| n == counts[0]), "removed {counts:?}");
 }
