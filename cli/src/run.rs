@@ -360,11 +360,17 @@ pub fn run(mut opts: RunOptions) -> Result<Outcome> {
             resolved.record_every as f64 * sim.fluid.config().frame_interval.unwrap_or(0.0),
             out.display()
         );
-        for (name, across) in thin_bodies(&sim) {
+        let thin = thin_bodies(&sim);
+        if !thin.is_empty() {
+            let list: Vec<String> = thin
+                .iter()
+                .map(|(name, across)| format!("`{name}` {across:.1}"))
+                .collect();
             say!(
-                "note: body `{name}` is {across:.1} particle spacings across at its thinnest; \
-                 under {THIN_BODY} its buoyancy is resolved only roughly (README, Coupling Rapier bodies): a \
-                 finer --particle-radius resolves it"
+                "note: bodies under {THIN_BODY} particle spacings across at their thinnest \
+                 ({}): their buoyancy is resolved only roughly (README, Coupling Rapier \
+                 bodies); a finer --particle-radius resolves it",
+                list.join(", ")
             );
         }
     }
@@ -558,13 +564,16 @@ pub fn run(mut opts: RunOptions) -> Result<Outcome> {
 }
 
 /// Particle spacings across a floating body below which the fluid's pressure does not
-/// resolve its displaced volume. **\[choice\]** 4: a horizontal cylinder of density 800
+/// resolve its displaced volume. **\[choice\]** 6: a horizontal cylinder of density 800
 /// (lying in a pool, its rotation held; DFSPH) floated 0.872 submerged at 4 spacings across,
-/// 0.820 at 8 and 0.814 at 16, against 0.8 (2026-12-17).
-const THIN_BODY: f32 = 4.0;
+/// 0.820 at 8 and 0.814 at 16, against 0.8 (2026-12-17); 6 lies where its error, by those
+/// figures, passes the 0.04 of the volume that `tests/tests/buoyancy.rs` allows.
+const THIN_BODY: f32 = 6.0;
 
-/// The movable bodies thinner than [`THIN_BODY`] spacings, by their colliders' smallest
-/// bounding-box extent in their own frame, with that width in spacings.
+/// The movable bodies thinner than [`THIN_BODY`] spacings, with that width in spacings: each
+/// collider's smallest extent along its principal axes of inertia (so that a slab tilted in
+/// its own coordinates reads as thin as it is), the body's largest. A hollow or concave shape
+/// (a bowl, a hull) reads as thick as its whole, not as its walls.
 fn thin_bodies(sim: &Simulation) -> Vec<(String, f32)> {
     let d = 2.0 * sim.fluid.config().particle_radius;
     let physics = sim.coupling.physics();
@@ -577,7 +586,13 @@ fn thin_bodies(sim: &Simulation) -> Vec<(String, f32)> {
                 .colliders()
                 .iter()
                 .map(|&c| {
-                    let e = physics.colliders[c].shape().compute_local_aabb().extents();
+                    let shape = physics.colliders[c].shape();
+                    let mass = shape.mass_properties(1.0);
+                    let axes = rapier3d::math::Pose::from_parts(
+                        mass.local_com,
+                        mass.principal_inertia_local_frame,
+                    );
+                    let e = shape.compute_aabb(&axes.inverse()).extents();
                     e.x.min(e.y).min(e.z)
                 })
                 .fold(0.0_f32, f32::max)

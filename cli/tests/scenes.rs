@@ -872,25 +872,28 @@ fn damaged_checkpoints_are_refused() {
     assert_eq!(o.status.code(), Some(2));
 }
 
-/// `sph run` names the movable bodies too thin for their buoyancy to be resolved (under four
-/// particle spacings across): at scene 3's default size its torus (a tube 2.4 spacings
-/// thick) and plate (1.3), not its box (4.0).
+/// `sph run` names the movable bodies too thin for their buoyancy to be resolved (under six
+/// particle spacings across along their principal axes): at scene 3's default size its
+/// torus (a tube 2.4 spacings thick), plate (1.3) and box (4.0); none of scene 2's cylinders
+/// once they are 6.25 spacings across.
 #[test]
 fn the_header_names_bodies_too_thin_for_their_buoyancy() {
-    let out = temp("thin.mcap");
-    let o = sph()
-        .args(["run", "falling-bodies", "--duration", "0.04", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let text =
-        String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
-    for thin in ["torus", "plate"] {
-        assert!(
-            text.contains(&format!("body `{thin}` is")),
-            "{thin}: {text}"
-        );
+    let header = |args: &[&str]| {
+        let out = temp("thin.mcap");
+        let o = sph()
+            .args(["run"])
+            .args(args)
+            .args(["--duration", "0.04", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr)
+    };
+    let text = header(&["falling-bodies"]);
+    for thin in ["torus", "plate", "box"] {
+        assert!(text.contains(&format!("`{thin}` ")), "{thin}: {text}");
     }
-    assert!(!text.contains("body `box` is"), "{text}");
+    let text = header(&["moving-cylinders", "--particle-radius", "0.8"]);
+    assert!(!text.contains("note: bodies"), "{text}");
 }

@@ -121,7 +121,8 @@ pub const DRIFT_KEPT: f32 = 0.5;
 /// rather than leave it for later steps, which keep a share of theirs. **\[choice\]**
 /// 10⁻⁶, a hundredth of the default tolerance: 53–73 CG updates in that step for the
 /// reference dam break at `r` = 4 cm and scene 2 at 1 and 2 m, after which the largest
-/// density error was 0.01%, 0.15% and 0.62% (2026-12-17); 10⁻⁷ gave the same speeds at the cap of 100.
+/// density error was 0.01%, 0.15% and 0.62% (2026-12-17); 10⁻⁷ gave the same speeds at the
+/// cap of 100. A solve that reaches [`crate::Dfsph::max_iterations`] first stops there.
 pub const START_DENSITY_TOLERANCE: f32 = 1e-6;
 
 /// `λ` of the step bound `Δt ≤ λ·√(d/|g|)`.

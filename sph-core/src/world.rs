@@ -313,7 +313,10 @@ impl World {
     }
 
     /// A world with the given fluid particles (an engine's own sampling). The configuration's
-    /// `fluid` blocks are ignored.
+    /// `fluid` blocks are ignored. With DFSPH, the first step treats the particles' density
+    /// error as their sampling's and moves them out of it without keeping a velocity (as for
+    /// [`World::new`]'s lattice); particles taken mid-flow from another simulation should
+    /// come with a checkpoint ([`World::from_state`]) instead.
     pub fn with_fluid(
         config: Config,
         positions: Vec<Vector3<f32>>,
@@ -1098,12 +1101,10 @@ impl World {
         Ok(max_density_error)
     }
 
-    /// The CFL step for signal speed `c + v_max` and acceleration `a_max`, with DFSPH's
-    /// bound `Δt ≤ λ·√(d/|g|)` ([`crate::dfsph`]) and the viscous bound, cut to the next
-    /// frame time.
     /// The share of the density solve's velocity change that DFSPH's velocities keep:
     /// [`dfsph::DRIFT_KEPT`], except in a world's first step, which keeps none of it and
-    /// solves to [`dfsph::START_DENSITY_TOLERANCE`]. That solve removes the starting
+    /// solves to [`dfsph::START_DENSITY_TOLERANCE`] (or to `max_iterations`). That solve
+    /// removes the starting
     /// lattice's own compression (about 0.5% in the layers along walls, where the lattice and
     /// the walls' sampling do not match), not one the flow made, so it is a correction of
     /// positions alone. Kept in part, it became a velocity of that error over `Δt`, and
@@ -1119,6 +1120,9 @@ impl World {
         }
     }
 
+    /// The CFL step for signal speed `c + v_max` and acceleration `a_max`, with DFSPH's
+    /// bound `Δt ≤ λ·√(d/|g|)` ([`crate::dfsph`]) and the viscous bound, cut to the next
+    /// frame time.
     fn step_size(&self, c: f32, v_max: f32, a_max: f32) -> (f32, bool) {
         let mut dt = cfl_time_step(
             self.config.cfl,
