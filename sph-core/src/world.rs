@@ -1978,22 +1978,25 @@ mod tests {
             wcsph::accelerations(&newtonian, &nb, x, u, &rho, &zero, true, &mut a);
             a
         };
+        // |u − (v* + Δt a(u))|, relative to the velocity change |u − v*| the solve found.
+        let fixed_point_error = |u: &[Vector3<f32>], v_star: &[Vector3<f32>]| {
+            let a = acceleration(u);
+            let (mut residual, mut change) = (0.0_f32, 0.0_f32);
+            for i in 0..n {
+                residual += (u[i] - (v_star[i] + a[i] * dt)).norm_squared();
+                change += (u[i] - v_star[i]).norm_squared();
+            }
+            (residual / change).sqrt()
+        };
         let u = s.viscous.solution.clone();
         let a_u = acceleration(&u);
         let scale = v_star.iter().map(|v| v.norm_squared()).sum::<f32>().sqrt();
-        let (mut fixed_point, mut applied) = (0.0_f32, 0.0_f32);
+        let mut applied = 0.0_f32;
         for i in 0..n {
-            let explicit = v_star[i] + a_u[i] * dt;
-            fixed_point += (u[i] - explicit).norm_squared();
-            let err = (v[i] - explicit).norm();
+            let err = (v[i] - (v_star[i] + a_u[i] * dt)).norm();
             applied = applied.max(err / (a_u[i] * dt).norm().max(1e-3));
         }
-        // Relative to the velocity change the solve found.
-        let change = (0..n)
-            .map(|i| (u[i] - v_star[i]).norm_squared())
-            .sum::<f32>()
-            .sqrt();
-        let fixed_point = fixed_point.sqrt() / change;
+        let fixed_point = fixed_point_error(&u, &v_star);
         assert!(
             fixed_point < 1.5 * dfsph::VISCOSITY_TOLERANCE,
             "u − (v* + Δt a(u)): {fixed_point} of |u − v*|"
@@ -2032,18 +2035,9 @@ mod tests {
             let its = dfsph::viscosity_solve(&w.params, s, x, &rho, &mut v, true, dt, 500);
             (its, s.viscous.solution.clone())
         };
-        let (cold_its, cold) = solve_next(&mut s, false);
+        let (cold_its, _) = solve_next(&mut s, false);
         let (warm_its, warm) = solve_next(&mut s, true);
-        let a_warm = acceleration(&warm);
-        let mut warm_fixed_point = 0.0_f32;
-        for i in 0..n {
-            warm_fixed_point += (warm[i] - (next[i] + a_warm[i] * dt)).norm_squared();
-        }
-        let next_change = (0..n)
-            .map(|i| (cold[i] - next[i]).norm_squared())
-            .sum::<f32>()
-            .sqrt();
-        let warm_fixed_point = warm_fixed_point.sqrt() / next_change;
+        let warm_fixed_point = fixed_point_error(&warm, &next);
         println!(
             "next step: {cold_its} updates cold, {warm_its} warm, fixed point {warm_fixed_point}"
         );
