@@ -137,8 +137,10 @@ impl DiffuseSystem {
     }
 
     /// Replaces the parameters mid-run (live particles and the step counter are kept).
+    /// Refuses a `cap` below the live count, which would break the cap's bound.
     pub fn reconfigure(&mut self, config: DiffuseConfig) -> Result<(), DiffuseConfigError> {
         config.validate()?;
+        check_cap(&config, self.particles.len())?;
         self.config = config;
         Ok(())
     }
@@ -161,6 +163,7 @@ impl DiffuseSystem {
                 reason: "particle columns of different lengths".into(),
             });
         }
+        check_cap(&state.config, state.particles.len())?;
         let mut system = Self::new(state.config)?;
         system.particles = state.particles;
         system.steps = state.steps;
@@ -190,16 +193,21 @@ impl DiffuseSystem {
         c
     }
 
-    /// Adds a particle by hand (tests, seeding an engine's own emitters). It counts against
-    /// the cap like any other.
+    /// Adds a particle by hand (tests, seeding an engine's own emitters) and returns whether
+    /// it was added: it counts against the cap like any other, so at the cap it is not.
+    #[must_use = "a particle is not added once the cap is reached"]
     pub fn insert(
         &mut self,
         position: sph_core::nalgebra::Vector3<f32>,
         velocity: sph_core::nalgebra::Vector3<f32>,
         lifetime: f32,
-    ) {
-        self.particles
-            .push(position, velocity, lifetime, Kind::Spray);
+    ) -> bool {
+        let room = self.particles.len() < self.config.cap;
+        if room {
+            self.particles
+                .push(position, velocity, lifetime, Kind::Spray);
+        }
+        room
     }
 
     /// One diffuse step after a fluid step of length `dt`: generation, then advection of all
@@ -360,4 +368,37 @@ fn check_step(fluid: &FluidState, dt: f32) -> Result<(), FluidStateError> {
         ));
     }
     Ok(())
+}
+
+/// Refuses a configuration whose cap is below `live` particles.
+fn check_cap(config: &DiffuseConfig, live: usize) -> Result<(), DiffuseConfigError> {
+    if live > config.cap {
+        return Err(DiffuseConfigError {
+            field: "cap".into(),
+            reason: format!("{} is below the {live} live particles", config.cap),
+        });
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A state with more live particles than its configuration's cap is refused by name.
+    #[test]
+    fn a_state_over_its_cap_is_refused() {
+        let config = DiffuseConfig {
+            cap: 2,
+            ..Default::default()
+        };
+        let mut sys = DiffuseSystem::new(config).unwrap();
+        let x = sph_core::nalgebra::Vector3::new(0.1, 0.1, 0.1);
+        assert!(sys.insert(x, x, 1.0) && sys.insert(x, x, 1.0));
+        let mut state = sys.state();
+        assert!(DiffuseSystem::from_state(state.clone()).is_ok());
+        state.config.cap = 1;
+        let err = DiffuseSystem::from_state(state).unwrap_err();
+        assert_eq!(err.field, "cap", "{err}");
+    }
 }

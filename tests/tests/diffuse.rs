@@ -29,7 +29,7 @@ fn spray_follows_the_ballistic_parabola() {
     .unwrap();
     let x0 = Vector3::new(0.02, 0.2, 0.05);
     let v0 = Vector3::new(0.05, 1.0, 0.02);
-    sys.insert(x0, v0, 10.0);
+    assert!(sys.insert(x0, v0, 10.0));
     let dt = 1e-3_f32;
     for n in 1..=150 {
         sys.step(&fluid, dt).unwrap();
@@ -57,7 +57,7 @@ fn a_bubble_rises_to_the_surface_and_turns_into_foam() {
     assert_eq!(config.bubble.k_b, 5.6);
     let mut sys = DiffuseSystem::new(config).unwrap();
     let start = Vector3::new(0.05, 0.03, 0.05);
-    sys.insert(start, Vector3::zeros(), 3.0);
+    assert!(sys.insert(start, Vector3::zeros(), 3.0));
     let dt = 1e-3;
     let h = 4.0 * pool.radius;
     let mut was_bubble = false;
@@ -100,7 +100,7 @@ fn foam_on_a_still_pool_stays_on_the_surface_and_expires() {
     let mut sys = DiffuseSystem::new(DiffuseConfig::default()).unwrap();
     let start = Vector3::new(0.05, pool.surface(), 0.05);
     let lifetime = 0.5;
-    sys.insert(start, Vector3::zeros(), lifetime);
+    assert!(sys.insert(start, Vector3::zeros(), lifetime));
     let dt = 1e-3;
     let mut steps = 0;
     let mut expired = 0;
@@ -155,7 +155,7 @@ fn foam_and_bubbles_take_the_fluid_velocity_of_eq_23() {
         }
         let mut sys = DiffuseSystem::new(config.clone()).unwrap();
         for (x, _, _) in &starts {
-            sys.insert(*x, Vector3::zeros(), 1.0);
+            assert!(sys.insert(*x, Vector3::zeros(), 1.0));
         }
         let stats = sys.step(&fluid, dt).unwrap();
         assert_eq!(stats.emitted, 0, "{name}: a smooth slow flow emits nothing");
@@ -194,8 +194,8 @@ fn without_coupling_everything_is_spray_on_the_ballistic_parabola() {
         ..Default::default()
     })
     .unwrap();
-    coupled.insert(x0, Vector3::zeros(), 3.0);
-    uncoupled.insert(x0, Vector3::zeros(), 3.0);
+    assert!(coupled.insert(x0, Vector3::zeros(), 3.0));
+    assert!(uncoupled.insert(x0, Vector3::zeros(), 3.0));
     let dt = 1e-3_f32;
     for n in 1..=50 {
         coupled.step(&fluid, dt).unwrap();
@@ -303,7 +303,7 @@ fn a_fluid_state_that_does_not_fit_is_an_error_naming_its_field() {
     for dt in [0.0, -1e-3, f32::NAN] {
         assert_eq!(field(&mut sys, &good, dt), "dt");
     }
-    sys.insert(Vector3::new(f32::NAN, 0.0, 0.0), Vector3::zeros(), 1.0);
+    assert!(sys.insert(Vector3::new(f32::NAN, 0.0, 0.0), Vector3::zeros(), 1.0));
     let s = sys.step(&good, 1e-3).unwrap();
     assert_eq!((s.removed.left_domain, sys.particles().len()), (1, 0));
 }
@@ -365,6 +365,31 @@ fn the_live_count_never_exceeds_the_cap() {
         assert!(sys.particles().len() <= cap);
     }
     assert!(capped > 0, "the cap was reached");
+}
+
+/// Particles added by hand and a lowered cap keep the bound too (a restored state: the
+/// crate's unit test).
+#[test]
+fn the_cap_holds_for_inserts_and_reconfiguration() {
+    let config = DiffuseConfig {
+        cap: 3,
+        ..Default::default()
+    };
+    let mut sys = DiffuseSystem::new(config.clone()).unwrap();
+    let x = Vector3::new(0.1, 0.1, 0.1);
+    let added: Vec<bool> = (0..5)
+        .map(|_| sys.insert(x, Vector3::zeros(), 1.0))
+        .collect();
+    assert_eq!(added, [true, true, true, false, false]);
+    assert_eq!(sys.particles().len(), 3);
+    let lowered = DiffuseConfig { cap: 2, ..config };
+    let err = sys.reconfigure(lowered).unwrap_err();
+    assert_eq!(err.field, "cap", "{err}");
+    assert_eq!(
+        sys.config().cap,
+        3,
+        "the refused configuration is not taken"
+    );
 }
 
 #[test]
@@ -596,11 +621,11 @@ fn diffuse_particles_never_end_up_inside_a_body() {
     // A fan of spray thrown at the block.
     for k in 0..200 {
         let a = k as f32 / 200.0;
-        sys.insert(
+        assert!(sys.insert(
             Vector3::new(0.2, 0.3, 0.02 + 0.26 * a),
             Vector3::new(3.0, 1.0 - 2.0 * a, 0.0),
             10.0,
-        );
+        ));
     }
     let mut hits = 0;
     for _ in 0..400 {
