@@ -461,7 +461,7 @@ impl Scene {
         // The speed of sound must exceed ten times the fastest motion: a dynamic body falls
         // from its start to the floor as well as the fluid does (scheme.md §1).
         if config.speed_of_sound.is_none() {
-            config.speed_of_sound = body_speed_of_sound(&config, &self.body);
+            config.speed_of_sound = body_speed_of_sound(&config, &self.body)?;
         }
         let diffuse = match &self.diffuse {
             None => None,
@@ -544,12 +544,15 @@ pub fn config_key(field: &str) -> String {
 }
 
 /// `10 × ` the fastest a dynamic body gets by falling to the floor from where it starts,
-/// when that exceeds the fluid's own estimate; `None` leaves the fluid's estimate.
-fn body_speed_of_sound(config: &Config, bodies: &[Body]) -> Option<f32> {
+/// when that exceeds the fluid's own estimate; `None` leaves the fluid's estimate. Refuses a
+/// body so fast that the pressure stiffness `ρ0·c²/7` would leave single precision, naming
+/// its velocity (the world would name the speed of sound, which the scene did not set).
+fn body_speed_of_sound(config: &Config, bodies: &[Body]) -> Result<Option<f32>, SceneError> {
     let g = config.gravity;
     let gn = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
-    if gn == 0.0 {
-        return None;
+    if gn == 0.0 || !gn.is_finite() {
+        // Without gravity nothing falls; an overflowing one is the world's to refuse.
+        return Ok(None);
     }
     let up = g.map(|x| -x / gn);
     let height = |p: [f32; 3]| p[0] * up[0] + p[1] * up[1] + p[2] * up[2];
@@ -571,12 +574,28 @@ fn body_speed_of_sound(config: &Config, bodies: &[Body]) -> Option<f32> {
         .map(|b| height(b.max).max(height(b.min)))
         .fold(f32::MIN, f32::max);
     let fall = |h: f32| (2.0 * gn * (h - floor).max(0.0)).sqrt();
-    let body = bodies
-        .iter()
-        .filter(|b| b.dynamic)
-        .map(|b| fall(height(b.position)) + b.velocity.iter().map(|v| v * v).sum::<f32>().sqrt())
-        .fold(0.0, f32::max);
-    (body > fall(fluid_top)).then_some(10.0 * body)
+    let (mut fastest, mut body) = (0, 0.0_f32);
+    for (k, b) in bodies.iter().enumerate().filter(|(_, b)| b.dynamic) {
+        let speed = fall(height(b.position)) + b.velocity.iter().map(|v| v * v).sum::<f32>().sqrt();
+        if speed > body {
+            (fastest, body) = (k, speed);
+        }
+    }
+    if body <= fall(fluid_top) {
+        return Ok(None);
+    }
+    let c = 10.0 * body;
+    if !(config.rest_density * c * c / 7.0).is_normal() {
+        return Err(SceneError::new(
+            format!("body[{fastest}].velocity"),
+            format!(
+                "gives a speed of sound of {c:.3e} m/s (ten times the body's fastest speed), out \
+                 of single precision's range with rest_density {} kg/m³",
+                config.rest_density
+            ),
+        ));
+    }
+    Ok(Some(c))
 }
 
 impl Body {

@@ -341,6 +341,26 @@ fn bad_scene_files_name_the_key_and_line() {
             Some(15),
         ),
         (
+            "gravity whose magnitude overflows (it read as no gravity)",
+            "duration = 0.2",
+            &["duration = 0.2\ngravity = [0.0, -1e36, 0.0]"],
+            Some(5),
+        ),
+        (
+            "an artificial viscosity of 1e38 (it failed in the first step)",
+            "duration = 0.2",
+            &["duration = 0.2\nviscosity = 1e38"],
+            Some(5),
+        ),
+        (
+            "a body so fast that the speed of sound overflows (it named speed_of_sound)",
+            "position = [0.7, 0.1, 0.5]",
+            &[
+                "position = [0.7, 0.1, 0.5]\ndynamic = true\ndensity = 500.0\nvelocity = [1e30, 0.0, 0.0]",
+            ],
+            Some(21),
+        ),
+        (
             "duplicate name",
             "position = [0.7, 0.1, 0.5]",
             &[

@@ -207,11 +207,15 @@ impl FluidStateError {
 }
 
 impl<'a> FluidState<'a> {
-    /// Checks what the pass relies on: one velocity (and density, if given) a particle, the
-    /// grid built over these positions with cells of the kernel's support radius, a positive
-    /// particle radius and mass, and each obstacle set's grid over its positions. An engine
-    /// that fills the fields itself gets an error naming the field, where a mismatch would
-    /// otherwise index out of bounds or give wrong neighbours silently.
+    /// Checks what the pass relies on: one velocity (and density, if given) a particle, a
+    /// grid over as many points as there are positions, with cells of the kernel's support
+    /// radius, a positive particle radius, mass and rest density, a finite gravity, a domain
+    /// whose corners are finite and ordered, and each obstacle set's grid over as many points
+    /// as its positions. An engine that fills the fields itself gets an error naming the
+    /// field, where a mismatch would otherwise index out of bounds or give wrong neighbours
+    /// silently. Only the counts are checked, not where each point lies: a grid built over
+    /// other positions of the same number passes (checking each point would cost a pass over
+    /// the fluid every step).
     pub fn validate(&self) -> Result<(), FluidStateError> {
         let n = self.positions.len();
         if self.velocities.len() != n {
@@ -250,6 +254,7 @@ impl<'a> FluidState<'a> {
         for (field, v) in [
             ("particle_radius", self.particle_radius),
             ("particle_mass", self.particle_mass),
+            ("rest_density", self.rest_density),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(FluidStateError::new(
@@ -257,6 +262,19 @@ impl<'a> FluidState<'a> {
                     format!("must be positive and finite, got {v}"),
                 ));
             }
+        }
+        if !self.gravity.iter().all(|g| g.is_finite()) {
+            return Err(FluidStateError::new(
+                "gravity",
+                format!("must be finite, got {:?}", self.gravity),
+            ));
+        }
+        let (lo, hi) = (self.domain.min, self.domain.max);
+        if !(0..3).all(|a| lo[a].is_finite() && hi[a].is_finite() && lo[a] < hi[a]) {
+            return Err(FluidStateError::new(
+                "domain",
+                format!("must have finite corners, min below max, got {lo:?} to {hi:?}"),
+            ));
         }
         for set in self.obstacles.iter().flat_map(|o| o.sets.iter().flatten()) {
             if set.grid().len() != set.positions().len() {

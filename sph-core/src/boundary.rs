@@ -391,6 +391,12 @@ pub(crate) struct BoundaryState {
 }
 
 impl BoundaryState {
+    /// The particles of body `k`, if it exists and is static.
+    pub(crate) fn static_body(&self, k: usize) -> Option<&[Vector3<f32>]> {
+        let b = self.bodies.get(k).filter(|b| b.layer == Boundary::STATIC)?;
+        self.layers[b.layer].positions.get(b.range.clone())
+    }
+
     pub(crate) fn is_consistent(&self) -> bool {
         let [fixed, moving] = &self.layers;
         let sizes_agree = fixed.velocities.is_empty()

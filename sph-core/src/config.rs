@@ -9,6 +9,13 @@ use serde::{Deserialize, Serialize};
 /// minutes.
 pub const MAX_SUPPORT: f32 = 10.0;
 
+/// The largest artificial viscosity `α`, `α_b` (**\[choice\]**): the term's viscosity is
+/// about `α·h·c/10` (`crate::wcsph`'s factors), so at 10³ the Reynolds number of a flow at the
+/// speed of sound over one support radius is 10⁻², far past any fluid the term stands for
+/// (0.01–1 is usual); values near 10³⁸ overflowed in the first step. A viscous fluid takes
+/// [`Config::kinematic_viscosity`], in physical units.
+pub const MAX_ARTIFICIAL_VISCOSITY: f32 = 1000.0;
+
 /// An axis-aligned box, `min` to `max`, in metres.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Aabb {
@@ -156,7 +163,9 @@ pub struct Config {
     /// `c = 10 · max(√(2|g|H), |v₀|max)` where `H` is the height of the highest fluid particle
     /// above the domain's lowest point (along `g`) and `|v₀|max` the largest initial speed —
     /// ten times the fastest a particle can fall, which keeps density errors near 1%
-    /// (scheme.md §1, eq. 3).
+    /// (scheme.md §1, eq. 3). DFSPH has no equation of state and does not step by it, but
+    /// its artificial viscosities (`viscosity`, `boundary_viscosity`, `body_viscosity`) are
+    /// scaled by it, so the same `c` gives both solvers the same friction.
     pub speed_of_sound: Option<f32>,
     /// CFL number `λ` of the adaptive step (Ihmsen et al. 2010):
     /// `Δt = min(λ·d/(c + v_max), λ_a·√(d/a_max))` with `λ_a = λ/2`, `d = 2r`.
@@ -287,7 +296,13 @@ impl Config {
         positive("particle_radius", self.particle_radius)?;
         if let Some(h) = self.support_radius {
             positive("support_radius", h)?;
-            if h < 2.0 * self.particle_radius || h > MAX_SUPPORT * self.particle_radius {
+            // Relative slack for the rounding of a bound given as a multiple of `r`: 0.125 is
+            // 10 × 0.0125, though not in `f32`.
+            let (lo, hi) = (
+                2.0 * self.particle_radius,
+                MAX_SUPPORT * self.particle_radius,
+            );
+            if h < lo * (1.0 - 1e-6) || h > hi * (1.0 + 1e-6) {
                 return Err(ConfigError::new(
                     "support_radius",
                     format!(
@@ -301,14 +316,38 @@ impl Config {
         }
         positive("rest_density", self.rest_density)?;
         finite3("gravity", &self.gravity)?;
-        non_negative("viscosity", self.viscosity)?;
+        let g2: f32 = self.gravity.iter().map(|g| g * g).sum();
+        if !g2.is_finite() {
+            return Err(ConfigError::new(
+                "gravity",
+                format!(
+                    "its magnitude is out of single precision's range, got {:?}",
+                    self.gravity
+                ),
+            ));
+        }
+        for (field, alpha) in [
+            ("viscosity", self.viscosity),
+            ("boundary_viscosity", self.boundary_viscosity),
+            ("body_viscosity", self.body_viscosity),
+        ] {
+            non_negative(field, alpha)?;
+            if alpha > MAX_ARTIFICIAL_VISCOSITY {
+                return Err(ConfigError::new(
+                    field,
+                    format!(
+                        "{alpha} is past the largest artificial viscosity, \
+                         {MAX_ARTIFICIAL_VISCOSITY}; for a viscous fluid set \
+                         kinematic_viscosity"
+                    ),
+                ));
+            }
+        }
         non_negative("kinematic_viscosity", self.kinematic_viscosity)?;
         non_negative(
             "boundary_kinematic_viscosity",
             self.boundary_kinematic_viscosity,
         )?;
-        non_negative("boundary_viscosity", self.boundary_viscosity)?;
-        non_negative("body_viscosity", self.body_viscosity)?;
         if let Some(c) = self.speed_of_sound {
             positive("speed_of_sound", c)?;
         }

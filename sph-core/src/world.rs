@@ -130,6 +130,42 @@ fn wall_offset(config: &Config) -> f32 {
 /// of the largest step seen stable.
 pub const VISCOUS_STEP: f32 = 0.05;
 
+/// Refuses saved walls (body 0) that are not the ones `config` samples: another count of
+/// particles or another box than [`wall_box`] at spacing `2r` (a state whose domain,
+/// particle radius or support radius was edited, or whose `walls` was switched on).
+fn check_saved_walls(config: &Config, walls: Option<&[Vector3<f32>]>) -> Result<(), ConfigError> {
+    config.validate()?;
+    let (min, max) = wall_box(config);
+    let count = box_surface_count(min, max, 2.0 * config.particle_radius);
+    let Some(walls) = walls.filter(|w| !w.is_empty()) else {
+        return Err(ConfigError::new(
+            "walls",
+            "is on, but the state holds no walls",
+        ));
+    };
+    let (lo, hi) = walls.iter().fold(
+        (Vector3::repeat(f32::MAX), Vector3::repeat(f32::MIN)),
+        |(lo, hi), x| (lo.inf(x), hi.sup(x)),
+    );
+    let tolerance = 1e-3 * config.particle_radius;
+    let same_box =
+        (0..3).all(|a| (lo[a] - min[a]).abs() <= tolerance && (hi[a] - max[a]).abs() <= tolerance);
+    if walls.len() as f64 != count || !same_box {
+        return Err(ConfigError::new(
+            "walls",
+            format!(
+                "the state's walls ({} particles from {:?} to {:?}) are not the ones of its \
+                 domain, particle_radius and support_radius ({count} from {min:?} to {max:?}): \
+                 a saved state's domain and particle sizes cannot be changed",
+                walls.len(),
+                [lo.x, lo.y, lo.z],
+                [hi.x, hi.y, hi.z]
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// The box whose surface the walls sample: the domain grown by [`wall_offset`].
 fn wall_box(config: &Config) -> ([f32; 3], [f32; 3]) {
     let offset = wall_offset(config);
@@ -268,6 +304,11 @@ impl World {
                 ),
             ));
         }
+        // The walls are not sampled again: a state whose domain, particle radius or support
+        // radius was edited would keep the old ones, spaced for another fluid.
+        if state.config.walls {
+            check_saved_walls(&state.config, state.boundary.static_body(0))?;
+        }
         let mut config = state.config;
         config.speed_of_sound = Some(state.speed_of_sound);
         let mut world = Self::build(
@@ -405,6 +446,9 @@ impl World {
         let d = 2.0 * r;
         let rest_density = config.rest_density;
         let gravity = Vector3::from(config.gravity);
+        // What set the speed of sound, for an error it causes: the setting, or the motion
+        // it was estimated from.
+        let mut sound_from = "speed_of_sound";
         let speed_of_sound = match config.speed_of_sound {
             Some(c) => c,
             None => {
@@ -441,6 +485,7 @@ impl World {
                 };
                 let v0 = velocities.iter().map(|v| v.norm()).fold(0.0, f32::max);
                 let v_max = fall.max(v0);
+                sound_from = if fall >= v0 { "gravity" } else { "velocities" };
                 if v_max <= 0.0 {
                     return Err(ConfigError::new(
                         "speed_of_sound",
@@ -497,12 +542,12 @@ impl World {
         // must be normal numbers in f32, or the first step fails on a non-finite value that
         // names no setting.
         let stiffness = rest_density * speed_of_sound * speed_of_sound / 7.0;
-        if !(rest_density * d * d * d).is_normal()
-            || !(rest_density * rest_density).is_normal()
-            || !stiffness.is_normal()
-        {
-            let field = if config.speed_of_sound.is_some() {
-                "speed_of_sound"
+        let density_fits =
+            (rest_density * d * d * d).is_normal() && (rest_density * rest_density).is_normal();
+        if !density_fits || !stiffness.is_normal() {
+            // A density that fits with a speed of sound that does not: blame what set that.
+            let field = if density_fits {
+                sound_from
             } else {
                 "rest_density"
             };
@@ -1586,6 +1631,40 @@ mod tests {
             panic!("restored a clock past its frame's end")
         };
         assert_eq!(e.field, "frame_interval");
+    }
+
+    /// A state whose domain, particle radius or support radius was edited, or whose walls
+    /// were switched on, is refused by name: its saved walls are spaced and placed for the
+    /// old configuration. Without walls a state is taken as it is.
+    #[test]
+    fn a_state_with_walls_of_another_configuration_is_refused() {
+        let mut config = Config::new(0.05, Aabb::new([0.0; 3], [1.0, 1.0, 0.5]));
+        config.fluid = vec![Aabb::new([0.0; 3], [0.4, 0.4, 0.4])];
+        let mut world = World::new(config.clone()).unwrap();
+        world.step().unwrap();
+        assert!(World::from_state(world.state()).is_ok());
+        let edits: [fn(&mut Config); 4] = [
+            |c| c.particle_radius = 0.04,
+            |c| c.support_radius = Some(0.25),
+            |c| c.domain.max[0] = 1.2,
+            |c| c.domain.min[1] = -0.1,
+        ];
+        for edit in edits {
+            let mut state = world.state();
+            edit(&mut state.config);
+            let Err(e) = World::from_state(state) else {
+                panic!("restored walls of another configuration")
+            };
+            assert_eq!(e.field, "walls", "{e}");
+        }
+        let open = World::new(Config {
+            walls: false,
+            ..config
+        })
+        .unwrap();
+        let mut state = open.state();
+        state.config.walls = true;
+        assert_eq!(World::from_state(state).unwrap_err().field, "walls");
     }
 
     /// A body removed from a world leaves nothing behind: the world steps bit for bit as one

@@ -300,6 +300,21 @@ fn a_fluid_state_that_does_not_fit_is_an_error_naming_its_field() {
         ..good
     };
     assert_eq!(field(&mut sys, &bad, 1e-3), "grid");
+    let bad = FluidState {
+        rest_density: 0.0,
+        ..good
+    };
+    assert_eq!(field(&mut sys, &bad, 1e-3), "rest_density");
+    let bad = FluidState {
+        gravity: Vector3::new(0.0, f32::NAN, 0.0),
+        ..good
+    };
+    assert_eq!(field(&mut sys, &bad, 1e-3), "gravity");
+    let bad = FluidState {
+        domain: Aabb::new([1.0; 3], [0.0; 3]),
+        ..good
+    };
+    assert_eq!(field(&mut sys, &bad, 1e-3), "domain");
     for dt in [0.0, -1e-3, f32::NAN] {
         assert_eq!(field(&mut sys, &good, dt), "dt");
     }

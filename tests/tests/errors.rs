@@ -111,6 +111,56 @@ fn invalid_configurations_name_the_field() {
         }),
         "speed_of_sound"
     );
+    // Values that once named the wrong setting or failed only at the first step: gravity
+    // whose magnitude overflows (it read as no gravity at all) and artificial viscosities of
+    // 10³⁸ (a non-finite velocity in the first step), past `MAX_ARTIFICIAL_VISCOSITY`.
+    for (config, field) in [
+        (
+            Config {
+                gravity: [0.0, -1e36, 0.0],
+                ..base()
+            },
+            "gravity",
+        ),
+        (
+            Config {
+                viscosity: 1e38,
+                ..base()
+            },
+            "viscosity",
+        ),
+        (
+            Config {
+                boundary_viscosity: 1e38,
+                ..base()
+            },
+            "boundary_viscosity",
+        ),
+        (
+            Config {
+                body_viscosity: 1e38,
+                solver: Solver::Dfsph(Default::default()),
+                ..base()
+            },
+            "body_viscosity",
+        ),
+    ] {
+        assert_eq!(field_of(config), field);
+    }
+    assert!(
+        World::new(Config {
+            viscosity: sph_core::MAX_ARTIFICIAL_VISCOSITY,
+            ..base()
+        })
+        .is_ok()
+    );
+    // A support radius of exactly ten radii, whatever its rounding (the bound is `10r`).
+    for r in [0.0125_f32, 0.013, 0.017, 0.011] {
+        let mut c = Config::new(r, Aabb::new([0.0; 3], [0.5, 0.5, 0.5]));
+        c.fluid.push(Aabb::new([0.0; 3], [0.1, 0.1, 0.1]));
+        c.support_radius = Some(format!("{}", 10.0 * r as f64).parse().unwrap());
+        assert!(c.validate().is_ok(), "h = 10 × {r}");
+    }
     let mut twice = base();
     twice.fluid.push(Aabb::new([0.05; 3], [0.15; 3]));
     assert_eq!(field_of(twice), "fluid[1]");
