@@ -373,11 +373,12 @@ impl World {
             positions.extend(pts);
         }
         let n = positions.len();
-        Self::with_fluid(config, positions, vec![Vector3::zeros(); n])
+        Self::build(config, positions, vec![Vector3::zeros(); n], None)
     }
 
     /// A world with the given fluid particles (an engine's own sampling). The configuration's
-    /// `fluid` blocks are ignored. With DFSPH, the first step treats the particles' density
+    /// `fluid` blocks are ignored, neither checked nor kept (the world's [`World::config`]
+    /// has none). With DFSPH, the first step treats the particles' density
     /// error as their sampling's and moves them out of it without keeping a velocity (as for
     /// [`World::new`]'s lattice); particles taken mid-flow from another simulation should
     /// come with a checkpoint ([`World::from_state`]) instead.
@@ -386,6 +387,10 @@ impl World {
         positions: Vec<Vector3<f32>>,
         velocities: Vec<Vector3<f32>>,
     ) -> Result<Self, ConfigError> {
+        let config = Config {
+            fluid: Vec::new(),
+            ..config
+        };
         Self::build(config, positions, velocities, None)
     }
 

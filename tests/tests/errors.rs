@@ -222,6 +222,16 @@ fn invalid_configurations_name_the_field() {
     )
     .expect_err("NaN position");
     assert_eq!(e.field, "positions[0]");
+    // The blocks `with_fluid` ignores are not checked (one outside the domain was refused).
+    let mut outside = base();
+    outside.fluid[0].max[0] = 5.0;
+    let world = World::with_fluid(
+        outside,
+        vec![Vector3::new(0.1, 0.1, 0.1)],
+        vec![Vector3::zeros()],
+    )
+    .expect("the blocks are ignored");
+    assert!(world.config().fluid.is_empty());
     let mut still = base();
     still.gravity = [0.0; 3];
     assert_eq!(field_of(still), "speed_of_sound");
