@@ -186,7 +186,12 @@ fn recording_cost(opts: &Options, steps: usize, wall_without: f64) -> Result<Rec
     let start = Instant::now();
     let options = RecordOptions::default();
     let fields = options.fields;
-    let mut recorder = BackgroundRecorder::spawn(Recorder::create(&path, &scene, options)?, 2);
+    let recorder = Recorder::create(&path, &scene, options)?;
+    // Never read: its name is removed at once and the recorder writes on through its open
+    // file, so the file is gone however the benchmark ends, killed included (it was left in
+    // the temporary folder).
+    std::fs::remove_file(&path)?;
+    let mut recorder = BackgroundRecorder::spawn(recorder, 2);
     let mut handoff = Duration::ZERO;
     let mut handoff_total = Duration::ZERO;
     let mut since_frame = FrameSteps::default();
@@ -221,7 +226,6 @@ fn recording_cost(opts: &Options, steps: usize, wall_without: f64) -> Result<Rec
     }
     let summary = recorder.finish()?;
     let wall_s_with = start.elapsed().as_secs_f64();
-    std::fs::remove_file(&path).ok();
     Ok(RecordingCost {
         frames: summary.frames,
         wall_s_without: wall_without,
