@@ -61,7 +61,8 @@ pub struct Dfsph {
     /// Default 10⁻⁴ (measured: 10⁻³ lets the hydrostatic column drift).
     pub velocity_tolerance: f32,
     /// The constant-density solve stops when the average compression predicted at the
-    /// step's end, `(ρ* − ρ0)⁺/ρ0` over the fluid, is at most this. Default 10⁻⁴.
+    /// step's end, `(ρ* − ρ0)⁺/ρ0` over the fluid, is at most this, and no particle's is
+    /// above 1% ([`crate::dfsph::WORST_DENSITY_ERROR`]) or this, if larger. Default 10⁻⁴.
     pub density_tolerance: f32,
     /// Most conjugate-gradient updates of each pressure solve per step; a step that reaches it
     /// goes on with the pressure it has (its [`crate::StepInfo`] shows the counts). Default

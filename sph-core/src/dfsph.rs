@@ -131,8 +131,8 @@ pub const STEP_BOUND: f32 = 0.09;
 /// The largest density error, as a fraction of `ρ0`, that a step may start with at its full
 /// length: a step that starts with a larger error `e` is shortened to `ERROR_GUARD/e` of
 /// it (**\[choice\]**; the idea is Ihmsen et al. 2010's, who shorten PCISPH's step when its
-/// density error grows). The solves' tolerances are on the mean error, so a compression the
-/// solve cannot reach stays: fluid caught under a body that settles on the floor, pressed
+/// density error grows). The solves' tolerances are on the mean error (and the largest,
+/// [`WORST_DENSITY_ERROR`]), but a compression the solve cannot reach stays: fluid caught under a body that settles on the floor, pressed
 /// between the body's boundary particles and the floor's, whose own pressure gradient
 /// cancels there, and which only shorter steps let the flow squeeze out. A 0.256 kg box
 /// (8 cm, 500 kg/m³) in a collapsing 0.2 × 0.3 × 0.2 m column at `r` = 1 cm landed on the floor
@@ -143,6 +143,15 @@ pub const STEP_BOUND: f32 = 0.09;
 /// above 5% (8.5% at most, at the impact), so it changes there only: 707 steps for 1.5 s
 /// with the guard.
 pub const ERROR_GUARD: f32 = 0.05;
+
+/// The largest predicted density error, as a fraction of `ρ0`, that the density solve
+/// leaves at any one particle (**\[choice\]**), beside its tolerance on the mean. With the
+/// mean alone, one particle compressed far more than the rest moved the mean by too little to
+/// start a solve: in scene 3 at its default size (`sph run falling-bodies --solver dfsph`),
+/// a particle with four fluid neighbours falling at `g` onto a floating cylinder's boundary
+/// particle went from 10% to 30% over twenty steps without one density update, and the run
+/// failed at 3.99 s (2026-12-18).
+pub const WORST_DENSITY_ERROR: f32 = 0.01;
 
 /// Restarts of a projected CG solve when particles leave its active set.
 pub const ROUNDS: usize = 4;
@@ -1052,8 +1061,10 @@ pub(crate) struct Fields<'a> {
 /// `A x = e/Δt²`, with `e = Δt·Dρ_i/Dt` for [`Constraint::Divergence`] and
 /// `e = ρ_i − ρ0 + Δt·Dρ_i/Dt` for [`Constraint::Density`], over the active set, and applies
 /// it to the velocities. Stops when `|e|/ρ0` (divergence) or `e⁺/ρ0` (density), summed over
-/// the active set and divided by the fluid's particle count, is at most `tolerance`, after
-/// at least `min_iterations` updates. Returns the number of updates.
+/// the active set and divided by the fluid's particle count, is at most `tolerance` (and,
+/// for the density, every particle's `e⁺/ρ0` at most [`WORST_DENSITY_ERROR`] or `tolerance`,
+/// the looser), after at
+/// least `min_iterations` updates. Returns the number of updates.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn solve(
     p: &Params,
@@ -1094,20 +1105,27 @@ pub(crate) fn solve(
         let e = r * dt2;
         if divergence { e.abs() } else { e.max(0.0) }
     };
+    // The mean error within `tolerance` and, for the density, the largest within
+    // `WORST_DENSITY_ERROR`, or `tolerance` where that is looser (the divergence's largest
+    // error is not bounded).
+    let converged = |err: f64, worst: f32| {
+        err * scale <= tolerance as f64
+            && (divergence || worst <= WORST_DENSITY_ERROR.max(tolerance) * rho0)
+    };
     let mut iterations = 0;
     for round in 0..ROUNDS {
         // The right-hand side from the rate of density change of the velocities, the
         // active set and the first search direction z = r/D, with the error and `r·z`, in
         // one pass.
         let (v, density, pressure_now) = (&*f.v, f.density, &*pressure);
-        let parts: Vec<(f64, f64)> = residual
+        let parts: Vec<(f64, f64, f32)> = residual
             .par_chunks_mut(CHUNK)
             .zip(active.par_chunks_mut(CHUNK))
             .zip(direction.par_chunks_mut(CHUNK))
             .zip(lists.par_iter())
             .enumerate()
             .map(|(chunk, (((r, active), d), list))| {
-                let (mut err, mut rz) = (0.0_f64, 0.0_f64);
+                let (mut err, mut rz, mut worst) = (0.0_f64, 0.0_f64, 0.0_f32);
                 for (k, ((r, active), d)) in r.iter_mut().zip(active).zip(d).enumerate() {
                     let i = chunk * CHUNK + k;
                     let rate = ctx.rate_at(list, i, k, v, true);
@@ -1125,15 +1143,18 @@ pub(crate) fn solve(
                     *r = if *active { e / dt2 } else { 0.0 };
                     *d = *r * geometry[i].factor;
                     err += error_of(*r) as f64;
+                    worst = worst.max(error_of(*r));
                     rz += (*r * *r * geometry[i].factor) as f64;
                 }
-                (err, rz)
+                (err, rz, worst)
             })
             .collect();
-        let (err, mut rz) = parts
+        let (err, mut rz, worst) = parts
             .into_iter()
-            .fold((0.0, 0.0), |(e, z), (pe, pz)| (e + pe, z + pz));
-        if (err * scale <= tolerance as f64 && iterations >= min_iterations)
+            .fold((0.0, 0.0, 0.0_f32), |(e, z, w), (pe, pz, pw)| {
+                (e + pe, z + pz, w.max(pw))
+            });
+        if (converged(err, worst) && iterations >= min_iterations)
             || (round > 0 && iterations >= max_iterations)
         {
             break;
@@ -1148,29 +1169,32 @@ pub(crate) fn solve(
             let alpha = (rz / dq) as f32;
             // The update, with the error and `r·z` of the new residual in the same pass.
             let (d, q, factor) = (&*direction, &*product_q, geometry);
-            let parts: Vec<(f64, f64)> =
+            let parts: Vec<(f64, f64, f32)> =
                 f.v.par_chunks_mut(CHUNK)
                     .zip(pressure.par_chunks_mut(CHUNK))
                     .zip(residual.par_chunks_mut(CHUNK))
                     .enumerate()
                     .map(|(chunk, ((v, k), r))| {
-                        let (mut err, mut rz) = (0.0_f64, 0.0_f64);
+                        let (mut err, mut rz, mut worst) = (0.0_f64, 0.0_f64, 0.0_f32);
                         for (o, ((v, k), r)) in v.iter_mut().zip(k).zip(r).enumerate() {
                             let i = chunk * CHUNK + o;
                             *v += f.dv[i] * alpha;
                             *k += alpha * d[i];
                             *r -= alpha * q[i];
                             err += error_of(*r) as f64;
+                            worst = worst.max(error_of(*r));
                             rz += (*r * *r * factor[i].factor) as f64;
                         }
-                        (err, rz)
+                        (err, rz, worst)
                     })
                     .collect();
-            let (err, rz_next) = parts
+            let (err, rz_next, worst) = parts
                 .into_iter()
-                .fold((0.0, 0.0), |(e, z), (pe, pz)| (e + pe, z + pz));
+                .fold((0.0, 0.0, 0.0_f32), |(e, z, w), (pe, pz, pw)| {
+                    (e + pe, z + pz, w.max(pw))
+                });
             iterations += 1;
-            if (err * scale <= tolerance as f64 && iterations >= min_iterations)
+            if (converged(err, worst) && iterations >= min_iterations)
                 || iterations >= max_iterations
             {
                 break;

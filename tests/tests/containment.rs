@@ -2,7 +2,7 @@
 //! Both solvers.
 
 use sph_core::nalgebra::Vector3;
-use sph_core::{Aabb, Config, Solver, World, sample_block};
+use sph_core::{Aabb, Config, Solver, World, sample_block, sample_box_surface};
 
 #[test]
 fn fast_dam_break_loses_no_particle_wcsph() {
@@ -43,4 +43,54 @@ fn dam_break(solver: Solver) {
         }
     }
     assert!(peak_speed > 6.0, "the column was fast: {peak_speed} m/s");
+}
+
+/// A lone particle dropped onto a table standing out of a pool at rest, with DFSPH: its
+/// compression on landing hardly moves the pool's mean density error, so a solve held to
+/// the mean alone never started and let it sink into the table until it was compressed by
+/// 30% (scene 3 at its default size failed so at 3.99 s, a particle falling onto a floating
+/// cylinder). The solve's bound on the largest error (`sph_core::dfsph::WORST_DENSITY_ERROR`,
+/// 1%) holds it on the table top, no denser than the bound and the next step's flow allow.
+#[test]
+fn a_lone_drop_lands_on_a_table_beside_a_pool_dfsph() {
+    let r = 0.005_f32;
+    let domain = Aabb::new([0.0; 3], [0.3, 0.5, 0.3]);
+    let mut config = Config::new(r, domain);
+    config.solver = Solver::Dfsph(Default::default());
+    let mut positions = sample_block([0.0; 3], [0.3, 0.06, 0.3], r);
+    let (lo, hi) = ([0.1, 0.0, 0.1], [0.2, 0.1, 0.2]);
+    // It lands at 2.6 m/s, 0.26 s after the pool has settled.
+    let drop = Vector3::new(0.15, 0.45, 0.15);
+    positions.push(drop);
+    let velocities = vec![Vector3::zeros(); positions.len()];
+    let mut world = World::with_fluid(config, positions, velocities).expect("valid");
+    world
+        .remove_fluid(|x| (0..3).all(|a| x[a] > lo[a] - 2.0 * r && x[a] < hi[a] + 2.0 * r))
+        .unwrap();
+    world
+        .add_boundary_body(&sample_box_surface(lo, hi, 2.0 * r), true)
+        .unwrap();
+    let pool = world.positions().len() - 1;
+    // A 30% error over this many particles is a mean below the default tolerance, 10⁻⁴.
+    assert!(pool > 3_000, "the pool dilutes the drop's error: {pool}");
+    let lone = |w: &World| {
+        w.positions()
+            .iter()
+            .position(|x| x.y > 0.09)
+            .expect("the drop stays on the table")
+    };
+    let mut lowest = f32::MAX;
+    while world.time() < 0.5 {
+        world.step().expect("the drop does not sink into the table");
+        lowest = lowest.min(world.positions()[lone(&world)].y);
+    }
+    let i = lone(&world);
+    let (x, rho) = (world.positions()[i], world.densities()[i]);
+    println!("drop at {x:?}, lowest {lowest}, density {rho}");
+    // The table's top layer is at 0.1 m, and the drop comes to rest a radius above it. Held
+    // to the mean, it sank to a third of a radius from the layer and was thrown back up
+    // 20 cm, to fall again.
+    assert!(lowest > hi[1] + 0.5 * r, "it sank into the table: {lowest}");
+    assert!(x.y < hi[1] + 2.0 * r, "it rests on the table: {x:?}");
+    assert!(rho < 1.05 * 1000.0, "compressed: {rho}");
 }
