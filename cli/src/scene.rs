@@ -546,7 +546,8 @@ pub fn config_key(field: &str) -> String {
 /// `10 × ` the fastest a dynamic body gets by falling to the floor from where it starts,
 /// when that exceeds the fluid's own estimate; `None` leaves the fluid's estimate. Refuses a
 /// body so fast that the pressure stiffness `ρ0·c²/7` would leave single precision, naming
-/// its velocity (the world would name the speed of sound, which the scene did not set).
+/// its velocity, or gravity for a body at rest (the world would name the speed of sound,
+/// which the scene did not set); a rest density out of range itself is left to the world.
 fn body_speed_of_sound(config: &Config, bodies: &[Body]) -> Result<Option<f32>, SceneError> {
     let g = config.gravity;
     let gn = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
@@ -585,12 +586,21 @@ fn body_speed_of_sound(config: &Config, bodies: &[Body]) -> Result<Option<f32>, 
         return Ok(None);
     }
     let c = 10.0 * body;
-    if !(config.rest_density * c * c / 7.0).is_normal() {
+    let (rho0, d) = (config.rest_density, 2.0 * config.particle_radius);
+    // A rest density out of range is the world's to name.
+    let density_fits = (rho0 * d * d * d).is_normal() && (rho0 * rho0).is_normal();
+    if density_fits && !(rho0 * c * c / 7.0).is_normal() {
+        // Its own velocity, or else the fall that gravity gives it.
+        let field = if bodies[fastest].velocity.iter().any(|&v| v != 0.0) {
+            format!("body[{fastest}].velocity")
+        } else {
+            "simulation.gravity".into()
+        };
         return Err(SceneError::new(
-            format!("body[{fastest}].velocity"),
+            field,
             format!(
-                "gives a speed of sound of {c:.3e} m/s (ten times the body's fastest speed), out \
-                 of single precision's range with rest_density {} kg/m³",
+                "gives a speed of sound of {c:.3e} m/s (ten times the fastest speed of \
+                 body[{fastest}]), out of single precision's range with rest_density {} kg/m³",
                 config.rest_density
             ),
         ));

@@ -397,6 +397,28 @@ fn bad_scene_files_name_the_key_and_line() {
             "{what}: a checkpoint was written"
         );
     }
+    // A rest density out of range is named as such, not as a dynamic body's speed (the
+    // speed-of-sound check on bodies named the body).
+    let text = GOOD
+        .replacen("duration = 0.2", "duration = 0.2\nrest_density = 1e36", 1)
+        .replacen(
+            "position = [0.7, 0.1, 0.5]",
+            "position = [0.7, 0.1, 0.5]\ndynamic = true\ndensity = 500.0",
+            1,
+        );
+    let file = dir.join("dense.toml");
+    std::fs::write(&file, &text).unwrap();
+    let o = sph()
+        .arg("run")
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("`simulation.rest_density`"), "{err}");
+    assert!(!out.exists(), "a file was written");
     // The good file itself runs.
     let file = dir.join("good.toml");
     std::fs::write(&file, GOOD).unwrap();

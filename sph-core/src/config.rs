@@ -3,6 +3,12 @@
 use crate::ConfigError;
 use serde::{Deserialize, Serialize};
 
+/// The smallest support radius, in particle radii (**\[choice\]**): the kernel sum over the
+/// starting lattice (spacing `2r`) is then within 0.5% of `ρ0` (1.0045 at 3.5 `r`, exactly 1
+/// at the default 4 `r`). Below it the fluid starts compressed, by 9% at 3 `r`, 19% at
+/// 2.8 `r` and 155% at 2 `r`, where every world failed its first step.
+pub const MIN_SUPPORT: f32 = 3.5;
+
 /// The largest support radius, in particle radii (**\[choice\]**): 10 `r` is five particle
 /// spacings, about 520 neighbours a particle against 33 at the default 4 `r`; beyond it a
 /// step sums over thousands of neighbours, and finding the walls' rest distance alone takes
@@ -89,7 +95,8 @@ impl Default for Dfsph {
 pub struct Config {
     /// Fluid particle radius `r` (m); particles are spaced `d = 2r`.
     pub particle_radius: f32,
-    /// Kernel support radius `h` (m); `None` means `4r` (scheme.md §1 **\[choice\]**).
+    /// Kernel support radius `h` (m), from [`MIN_SUPPORT`] to [`MAX_SUPPORT`] particle radii;
+    /// `None` means `4r` (scheme.md §1 **\[choice\]**).
     pub support_radius: Option<f32>,
     /// Rest density `ρ0` (kg/m³).
     pub rest_density: f32,
@@ -300,17 +307,15 @@ impl Config {
             // Relative slack for the rounding of a bound given as a multiple of `r`: 0.125 is
             // 10 × 0.0125, though not in `f32`.
             let (lo, hi) = (
-                2.0 * self.particle_radius,
+                MIN_SUPPORT * self.particle_radius,
                 MAX_SUPPORT * self.particle_radius,
             );
             if h < lo * (1.0 - 1e-6) || h > hi * (1.0 + 1e-6) {
                 return Err(ConfigError::new(
                     "support_radius",
                     format!(
-                        "must lie between 2·particle_radius = {} and {MAX_SUPPORT}·particle_radius \
-                         = {}, got {h}",
-                        2.0 * self.particle_radius,
-                        MAX_SUPPORT * self.particle_radius
+                        "must lie between {MIN_SUPPORT}·particle_radius = {lo} and \
+                         {MAX_SUPPORT}·particle_radius = {hi}, got {h}"
                     ),
                 ));
             }

@@ -154,6 +154,20 @@ fn invalid_configurations_name_the_field() {
         })
         .is_ok()
     );
+    // Support radii at which the starting lattice is compressed (155% at 2r, where every
+    // world failed its first step; 9% at 3r), below `MIN_SUPPORT`.
+    for h in [0.02, 0.03] {
+        assert_eq!(
+            field_of(Config {
+                support_radius: Some(h),
+                ..base()
+            }),
+            "support_radius"
+        );
+    }
+    let mut lower = base();
+    lower.support_radius = Some(sph_core::MIN_SUPPORT * lower.particle_radius);
+    assert!(World::new(lower).is_ok());
     // A support radius of exactly ten radii, whatever its rounding (the bound is `10r`).
     for r in [0.0125_f32, 0.013, 0.017, 0.011] {
         let mut c = Config::new(r, Aabb::new([0.0; 3], [0.5, 0.5, 0.5]));
