@@ -762,6 +762,16 @@ impl World {
         &self.velocities
     }
 
+    /// Fluid particle velocities to change between steps (an engine's own forcing: an impulse,
+    /// wind, an emitter's jet); the next step starts from them. In the order of
+    /// [`World::positions`], which a step may re-sort. The speed of sound stays the one the
+    /// world was built with, so WCSPH compresses the fluid by about `(v/c)²` (1% at a tenth of
+    /// it). Read [`World::step_velocities`] (the diffuse pass does) before changing these:
+    /// under WCSPH they are the same array.
+    pub fn velocities_mut(&mut self) -> &mut [Vector3<f32>] {
+        &mut self.velocities
+    }
+
     /// The velocities the particles moved with over the last step, `(x(t+Δt) − x(t))/Δt` to
     /// rounding (m/s): the velocity the paper's eq. 23 asks of the fluid. Under WCSPH's
     /// symplectic Euler they are [`World::velocities`]. Under DFSPH the positions move with

@@ -144,3 +144,41 @@ fn momentum(solver: Solver, kinematic_viscosity: f32) {
         angular_drift / ls0
     );
 }
+
+/// An impulse an engine gives through `World::velocities_mut` becomes the fluid's motion:
+/// a free ball pushed at 0.3 m/s after it was built moves its centre of mass at 0.3 m/s,
+/// the internal forces cancelling, with both solvers.
+#[test]
+fn an_impulse_through_velocities_mut_moves_the_centre_of_mass() {
+    for solver in [Solver::Wcsph, Solver::Dfsph(Default::default())] {
+        let r = 0.01_f32;
+        let mut config = Config::new(r, Aabb::new([-1.0; 3], [1.0; 3]));
+        config.walls = false;
+        config.gravity = [0.0; 3];
+        config.speed_of_sound = Some(20.0);
+        config.solver = solver;
+        let positions: Vec<Vector3<f32>> = sph_core::sample_block([-0.1; 3], [0.1; 3], r);
+        let velocities = vec![Vector3::zeros(); positions.len()];
+        let mut world = World::with_fluid(config, positions, velocities).expect("valid");
+        let centre = |w: &World| {
+            w.positions()
+                .iter()
+                .fold(Vector3::<f64>::zeros(), |c, x| c + x.cast::<f64>())
+                / w.positions().len() as f64
+        };
+        let c0 = centre(&world);
+        for v in world.velocities_mut() {
+            v.x += 0.3;
+        }
+        while world.time() < 0.1 {
+            world.step().expect("stable");
+        }
+        let moved = (centre(&world) - c0) / world.time();
+        println!("{solver:?}: centre of mass moved at {moved:?} m/s");
+        assert!((moved.x - 0.3).abs() < 1e-4, "{solver:?}: {moved:?}");
+        assert!(
+            moved.y.abs() < 1e-4 && moved.z.abs() < 1e-4,
+            "{solver:?}: {moved:?}"
+        );
+    }
+}
