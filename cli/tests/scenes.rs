@@ -370,11 +370,10 @@ fn bad_scene_files_name_the_key_and_line() {
         ),
     ];
     let out = dir.join("never.mcap");
-    for (what, from, to, line) in cases {
-        let text = GOOD.replacen(from, to[0], 1);
-        assert_ne!(text, GOOD, "{what}: the case changes nothing");
+    // Runs a scene text that must be refused: exit 2, an error, nothing written.
+    let refused = |what: &str, text: &str| -> String {
         let file = dir.join(format!("{}.toml", what.replace(' ', "-")));
-        std::fs::write(&file, &text).unwrap();
+        std::fs::write(&file, text).unwrap();
         let o = sph()
             .arg("run")
             .arg(&file)
@@ -382,20 +381,26 @@ fn bad_scene_files_name_the_key_and_line() {
             .arg(&out)
             .output()
             .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
         assert_eq!(o.status.code(), Some(2), "{what}: {err}");
         assert!(err.starts_with("error:"), "{what}: {err}");
+        assert!(!out.exists(), "{what}: a file was written");
+        assert!(
+            !out.with_extension("ckpt").exists(),
+            "{what}: a checkpoint was written"
+        );
+        err
+    };
+    for (what, from, to, line) in cases {
+        let text = GOOD.replacen(from, to[0], 1);
+        assert_ne!(text, GOOD, "{what}: the case changes nothing");
+        let err = refused(what, &text);
         if let Some(line) = line {
             assert!(
                 err.contains(&format!(":{line}:")) || err.contains(&format!("line {line}")),
                 "{what}: no line {line} in: {err}"
             );
         }
-        assert!(!out.exists(), "{what}: a file was written");
-        assert!(
-            !out.with_extension("ckpt").exists(),
-            "{what}: a checkpoint was written"
-        );
     }
     // A rest density out of range is named as such, not as a dynamic body's speed (the
     // speed-of-sound check on bodies named the body).
@@ -406,19 +411,8 @@ fn bad_scene_files_name_the_key_and_line() {
             "position = [0.7, 0.1, 0.5]\ndynamic = true\ndensity = 500.0",
             1,
         );
-    let file = dir.join("dense.toml");
-    std::fs::write(&file, &text).unwrap();
-    let o = sph()
-        .arg("run")
-        .arg(&file)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+    let err = refused("dense", &text);
     assert!(err.contains("`simulation.rest_density`"), "{err}");
-    assert!(!out.exists(), "a file was written");
     // The good file itself runs.
     let file = dir.join("good.toml");
     std::fs::write(&file, GOOD).unwrap();
