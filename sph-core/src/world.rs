@@ -134,7 +134,6 @@ pub const VISCOUS_STEP: f32 = 0.05;
 /// particles or another box than [`wall_box`] at spacing `2r` (a state whose domain,
 /// particle radius or support radius was edited, or whose `walls` was switched on).
 fn check_saved_walls(config: &Config, walls: Option<&[Vector3<f32>]>) -> Result<(), ConfigError> {
-    config.validate()?;
     let (min, max) = wall_box(config);
     let count = box_surface_count(min, max, 2.0 * config.particle_radius);
     let Some(walls) = walls.filter(|w| !w.is_empty()) else {
@@ -304,11 +303,6 @@ impl World {
                 ),
             ));
         }
-        // The walls are not sampled again: a state whose domain, particle radius or support
-        // radius was edited would keep the old ones, spaced for another fluid.
-        if state.config.walls {
-            check_saved_walls(&state.config, state.boundary.static_body(0))?;
-        }
         let mut config = state.config;
         config.speed_of_sound = Some(state.speed_of_sound);
         let mut world = Self::build(
@@ -403,6 +397,13 @@ impl World {
         saved: Option<BoundaryState>,
     ) -> Result<Self, ConfigError> {
         config.validate()?;
+        // A saved state's walls are not sampled again: one whose domain, particle radius or
+        // support radius was edited would keep the old ones, spaced for another fluid.
+        if let Some(state) = &saved
+            && config.walls
+        {
+            check_saved_walls(&config, state.static_body(0))?;
+        }
         if positions.is_empty() {
             return Err(ConfigError::new("fluid", "there is no fluid particle"));
         }
