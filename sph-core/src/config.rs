@@ -380,7 +380,17 @@ impl Config {
         finite3("domain.min", &self.domain.min)?;
         finite3("domain.max", &self.domain.max)?;
         for a in 0..3 {
-            if self.domain.max[a] - self.domain.min[a] < 2.0 * self.particle_radius {
+            let extent = self.domain.max[a] - self.domain.min[a];
+            if !extent.is_finite() {
+                return Err(ConfigError::new(
+                    "domain.max",
+                    format!(
+                        "the domain's extent on axis {a} ({} to {}) overflows an f32",
+                        self.domain.min[a], self.domain.max[a]
+                    ),
+                ));
+            }
+            if extent < 2.0 * self.particle_radius {
                 return Err(ConfigError::new(
                     "domain.max",
                     format!(

@@ -345,7 +345,7 @@ impl World {
     pub fn new(config: Config) -> Result<Self, ConfigError> {
         config.validate()?;
         let (fluid, _) = Self::planned_particles(&config);
-        if fluid > MAX_PARTICLES as f64 {
+        if !(fluid <= MAX_PARTICLES as f64) {
             return Err(ConfigError::new(
                 "particle_radius",
                 format!(
@@ -590,7 +590,8 @@ impl World {
         if config.walls && resort {
             let (min, max) = wall_box(&config);
             let count = box_surface_count(min, max, d);
-            if count > MAX_PARTICLES as f64 {
+            // Written so that a count that is not a number is refused too.
+            if !(count <= MAX_PARTICLES as f64) {
                 return Err(ConfigError::new(
                     "particle_radius",
                     format!(
@@ -1771,6 +1772,19 @@ mod tests {
         };
         assert_eq!(e.field, "particle_radius");
         assert!(e.reason.contains("walls"), "{}", e.reason);
+    }
+
+    /// A domain whose extent overflows `f32` is refused by name: its walls' count was not a
+    /// number, which passed the count check and panicked in the sampling.
+    #[test]
+    fn an_overflowing_domain_is_an_error_naming_it() {
+        let mut config = Config::new(0.02, Aabb::new([-3e38, 0.0, 0.0], [3e38, 0.4, 0.4]));
+        config.fluid = vec![Aabb::new([0.0; 3], [0.1; 3])];
+        let Err(e) = World::new(config) else {
+            panic!("built")
+        };
+        assert_eq!(e.field, "domain.max");
+        assert!(e.reason.contains("overflows"), "{}", e.reason);
     }
 
     /// A block of fluid jittered by up to ±0.15h, so that pair distances take every value,
