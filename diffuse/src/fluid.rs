@@ -4,7 +4,7 @@
 use sph_core::grid::cell_coord;
 use sph_core::lanes::GridColumns;
 use sph_core::nalgebra::Vector3;
-use sph_core::{Aabb, Boundary, CubicSpline, Grid, World};
+use sph_core::{Aabb, Boundary, CubicSpline, Grid, MAX_SUPPORT, MIN_SUPPORT, World};
 
 /// Boundary particles with the grid over them, of which those from `first` on are tested
 /// (a world's static layer starts with the domain's walls, which the domain test handles),
@@ -209,7 +209,8 @@ impl FluidStateError {
 impl<'a> FluidState<'a> {
     /// Checks what the pass relies on: one velocity (and density, if given) a particle, a
     /// grid over as many points as there are positions, with cells of the kernel's support
-    /// radius, a positive particle radius, mass and rest density, a finite gravity, a domain
+    /// radius, a positive particle radius, mass and rest density, a support radius of
+    /// [`MIN_SUPPORT`] to [`MAX_SUPPORT`] particle radii, a finite gravity, a domain
     /// whose corners are finite and ordered, and each obstacle set's grid over as many points
     /// as its positions. An engine that fills the fields itself gets an error naming the
     /// field, where a mismatch would otherwise index out of bounds or give wrong neighbours
@@ -241,16 +242,6 @@ impl<'a> FluidState<'a> {
                 ),
             ));
         }
-        let h = self.kernel.support_radius();
-        if (self.grid.cell_size() - h).abs() > 1e-6 * h {
-            return Err(FluidStateError::new(
-                "grid",
-                format!(
-                    "cells of {} where the kernel's support radius is {h}",
-                    self.grid.cell_size()
-                ),
-            ));
-        }
         for (field, v) in [
             ("particle_radius", self.particle_radius),
             ("particle_mass", self.particle_mass),
@@ -262,6 +253,27 @@ impl<'a> FluidState<'a> {
                     format!("must be positive and finite, got {v}"),
                 ));
             }
+        }
+        // The bounds a world's configuration holds `h` to (`sph_core::Config::validate`).
+        let (h, r) = (self.kernel.support_radius(), self.particle_radius);
+        let (lo, hi) = (MIN_SUPPORT * r, MAX_SUPPORT * r);
+        if !(h >= lo * (1.0 - 1e-6) && h <= hi * (1.0 + 1e-6)) {
+            return Err(FluidStateError::new(
+                "kernel",
+                format!(
+                    "support radius {h} must lie between {MIN_SUPPORT}·particle_radius = {lo} \
+                     and {MAX_SUPPORT}·particle_radius = {hi}"
+                ),
+            ));
+        }
+        if (self.grid.cell_size() - h).abs() > 1e-6 * h {
+            return Err(FluidStateError::new(
+                "grid",
+                format!(
+                    "cells of {} where the kernel's support radius is {h}",
+                    self.grid.cell_size()
+                ),
+            ));
         }
         if !self.gravity.iter().all(|g| g.is_finite()) {
             return Err(FluidStateError::new(

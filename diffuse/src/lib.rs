@@ -194,7 +194,9 @@ impl DiffuseSystem {
     }
 
     /// Adds a particle by hand (tests, seeding an engine's own emitters) and returns whether
-    /// it was added: it counts against the cap like any other, so at the cap it is not.
+    /// it was added: it counts against the cap like any other, so at the cap it is not. A
+    /// particle whose position or lifetime is not a number is deleted by the next step, as
+    /// having left the domain or expired.
     #[must_use = "a particle is not added once the cap is reached"]
     pub fn insert(
         &mut self,

@@ -300,6 +300,24 @@ fn a_fluid_state_that_does_not_fit_is_an_error_naming_its_field() {
         ..good
     };
     assert_eq!(field(&mut sys, &bad, 1e-3), "grid");
+    // A kernel outside the bounds a world holds it to, with a grid to match (a support radius
+    // of NaN once passed, and a pool's particles were classed as spray).
+    for h in [
+        f32::NAN,
+        0.0,
+        f32::INFINITY,
+        2.0 * good.particle_radius,
+        20.0 * good.particle_radius,
+    ] {
+        let mut grid = sph_core::Grid::new(h);
+        grid.build(good.positions);
+        let bad = FluidState {
+            kernel: sph_core::CubicSpline::new(h),
+            grid: &grid,
+            ..good
+        };
+        assert_eq!(field(&mut sys, &bad, 1e-3), "kernel", "h = {h}");
+    }
     let bad = FluidState {
         rest_density: 0.0,
         ..good
@@ -321,6 +339,12 @@ fn a_fluid_state_that_does_not_fit_is_an_error_naming_its_field() {
     assert!(sys.insert(Vector3::new(f32::NAN, 0.0, 0.0), Vector3::zeros(), 1.0));
     let s = sys.step(&good, 1e-3).unwrap();
     assert_eq!((s.removed.left_domain, sys.particles().len()), (1, 0));
+    // A lifetime that is not a number expires at once (it once never did, holding a slot of
+    // the cap for good).
+    let inside = Vector3::new(0.05, 0.05, 0.05);
+    assert!(sys.insert(inside, Vector3::zeros(), f32::NAN));
+    let s = sys.step(&good, 1e-3).unwrap();
+    assert_eq!((s.removed.expired, sys.particles().len()), (1, 0));
 }
 
 fn dam_break(r: f32) -> World {
