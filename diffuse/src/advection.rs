@@ -154,8 +154,8 @@ pub fn advect(
                     let new_x = *x + new_v * dt;
                     *life -= params.k_t * dt;
                     *kind = k;
-                    // Written so that a lifetime that is not a number (inserted so) expires.
-                    *fate = if !(*life >= 0.0) {
+                    // A lifetime that is not a number (inserted so) expires too.
+                    *fate = if life.is_nan() || *life < 0.0 {
                         Fate::Expired
                     } else if (0..3).any(|a| !(new_x[a] >= lo[a] && new_x[a] <= hi[a])) {
                         // Written so that a non-finite position (a particle inserted at NaN)

@@ -32,6 +32,12 @@ use rapier3d::prelude::*;
 use sph_core::nalgebra::Vector3;
 use sph_core::{BodyId, StepInfo, World};
 
+/// The shortest [`Coupling::max_rigid_step`] (s): 10⁻⁵ s, 167 times shorter than the default.
+/// **\[choice\]** A bound, so that a fluid step is never split into an unbounded number of
+/// Rapier steps (10⁻¹² s once asked for 8.5·10⁸ of them in a step); even DFSPH's longest
+/// steps, a frame of 1/30 s, then take at most 3,334.
+pub const MIN_RIGID_STEP: f32 = 1.0e-5;
+
 /// A Rapier body coupled to the fluid.
 #[derive(Clone, Debug)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -151,12 +157,12 @@ impl Coupling {
         self.max_rigid_step
     }
 
-    /// Sets [`Coupling::max_rigid_step`].
+    /// Sets [`Coupling::max_rigid_step`], from [`MIN_RIGID_STEP`] up (and finite).
     pub fn set_max_rigid_step(&mut self, dt: f32) -> Result<(), CouplingError> {
-        if !(dt > 0.0 && dt.is_finite()) {
+        if !(dt >= MIN_RIGID_STEP && dt.is_finite()) {
             return Err(CouplingError::Parameter {
                 name: "max_rigid_step",
-                reason: format!("{dt} must be positive and finite"),
+                reason: format!("{dt} must be finite and at least {MIN_RIGID_STEP} s"),
             });
         }
         self.max_rigid_step = dt;

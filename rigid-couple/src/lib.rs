@@ -14,7 +14,7 @@ mod error;
 mod obj;
 pub mod sampling;
 
-pub use coupling::{CoupledBody, Coupling};
+pub use coupling::{CoupledBody, Coupling, MIN_RIGID_STEP};
 pub use error::CouplingError;
 pub use obj::{load_obj, parse_obj, torus};
 pub use rapier3d;

@@ -53,6 +53,9 @@ pub struct Layer {
     forces: Vec<Vector3<f32>>,
     grid: Grid,
     dirty: bool,
+    /// Whether motion was handed out ([`Boundary::body_motion_mut`]) since its values were
+    /// last checked ([`Boundary::check_motion`]).
+    edited: bool,
 }
 
 impl Layer {
@@ -64,6 +67,7 @@ impl Layer {
             forces: Vec::new(),
             grid: Grid::new(cell_size),
             dirty: true,
+            edited: false,
         }
     }
 
@@ -308,8 +312,36 @@ impl Boundary {
         assert!(body.layer == Self::MOVING, "body {} is static", id.0);
         let layer = &mut self.layers[Self::MOVING];
         layer.dirty = true;
+        layer.edited = true;
         let r = body.range.clone();
         (&mut layer.positions[r.clone()], &mut layer.velocities[r])
+    }
+
+    /// The first movable body's particle whose position or velocity is not finite, as
+    /// `(body, particle of the body, quantity)`, among motion handed out by
+    /// [`Boundary::body_motion_mut`] since the last check that found none (which clears the
+    /// mark).
+    pub(crate) fn check_motion(&mut self) -> Option<(BodyId, usize, &'static str)> {
+        let layer = &self.layers[Self::MOVING];
+        if !layer.edited {
+            return None;
+        }
+        let finite = |v: &Vector3<f32>| v.iter().all(|c| c.is_finite());
+        for (b, body) in self.bodies.iter().enumerate() {
+            if body.layer != Self::MOVING {
+                continue;
+            }
+            for (quantity, values) in [
+                ("position", &layer.positions[body.range.clone()]),
+                ("velocity", &layer.velocities[body.range.clone()]),
+            ] {
+                if let Some(k) = values.iter().position(|v| !finite(v)) {
+                    return Some((BodyId(b), k, quantity));
+                }
+            }
+        }
+        self.layers[Self::MOVING].edited = false;
+        None
     }
 
     /// The particles and bodies without the grids (rebuilt from them), for a checkpoint.
@@ -334,6 +366,7 @@ impl Boundary {
                 forces: vec![Vector3::zeros(); n],
                 grid: Grid::new(cell_size),
                 dirty: true,
+                edited: false,
             }
         });
         let mut b = Self {

@@ -59,6 +59,28 @@ pub enum StepError {
         /// iterations (`dt_max`, `solver.max_iterations`).
         remedy: &'static str,
     },
+    /// A value written between steps — a fluid velocity ([`crate::World::velocities_mut`]),
+    /// a movable body's boundary position or velocity ([`crate::World::body_motion_mut`]) — is
+    /// NaN or infinite. The step is refused before it starts, the world left as it was; unlike
+    /// the other errors this one does not stick: the step is taken once the value is written
+    /// anew.
+    #[error(
+        "step {step} (t = {time:.6} s) not taken: {} has a non-finite {quantity}, written \
+         between steps",
+        input_particle(*.body, *.particle)
+    )]
+    NonFiniteInput {
+        /// Steps completed.
+        step: u64,
+        /// Simulated time, in seconds.
+        time: f64,
+        /// The body whose particle it is ([`crate::BodyId::index`]); `None` for the fluid.
+        body: Option<usize>,
+        /// Index of the particle: in the fluid's current order, or among the body's particles.
+        particle: usize,
+        /// Which quantity: `position` or `velocity`.
+        quantity: &'static str,
+    },
     /// A fluid particle went through a wall of the domain.
     #[error(
         "step {step} (t = {time:.6} s): particle {particle} left the domain at \
@@ -75,4 +97,12 @@ pub enum StepError {
         /// Where it ended up.
         position: [f32; 3],
     },
+}
+
+/// The particle a [`StepError::NonFiniteInput`] names.
+fn input_particle(body: Option<usize>, particle: usize) -> String {
+    match body {
+        Some(b) => format!("particle {particle} of body {b}"),
+        None => format!("fluid particle {particle}"),
+    }
 }

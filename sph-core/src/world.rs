@@ -108,6 +108,9 @@ pub struct World {
     steps: u64,
     frames: u64,
     failure: Option<StepError>,
+    /// Whether the velocities were handed out ([`World::velocities_mut`]) since they were
+    /// last checked for finite values.
+    velocities_edited: bool,
 }
 
 /// The most particles a world holds, fluid or boundary: they are indexed by `u32`, and the
@@ -345,7 +348,7 @@ impl World {
     pub fn new(config: Config) -> Result<Self, ConfigError> {
         config.validate()?;
         let (fluid, _) = Self::planned_particles(&config);
-        if !(fluid <= MAX_PARTICLES as f64) {
+        if fluid.is_nan() || fluid > MAX_PARTICLES as f64 {
             return Err(ConfigError::new(
                 "particle_radius",
                 format!(
@@ -590,8 +593,7 @@ impl World {
         if config.walls && resort {
             let (min, max) = wall_box(&config);
             let count = box_surface_count(min, max, d);
-            // Written so that a count that is not a number is refused too.
-            if !(count <= MAX_PARTICLES as f64) {
+            if count.is_nan() || count > MAX_PARTICLES as f64 {
                 return Err(ConfigError::new(
                     "particle_radius",
                     format!(
@@ -627,6 +629,7 @@ impl World {
             steps: 0,
             frames: 0,
             failure: None,
+            velocities_edited: false,
         };
         if matches!(world.config.solver, Solver::Dfsph(_)) {
             world.solve.resize(n);
@@ -771,6 +774,7 @@ impl World {
     /// it). Read [`World::step_velocities`] (the diffuse pass does) before changing these:
     /// under WCSPH they are the same array.
     pub fn velocities_mut(&mut self) -> &mut [Vector3<f32>] {
+        self.velocities_edited = true;
         &mut self.velocities
     }
 
@@ -869,6 +873,7 @@ impl World {
         if let Some(e) = &self.failure {
             return Err(e.clone());
         }
+        self.check_inputs()?;
         let result = self.try_step();
         if let Err(e) = &result {
             self.failure = Some(e.clone());
@@ -893,6 +898,33 @@ impl World {
                 return Ok(infos);
             }
         }
+    }
+
+    /// Refuses, without failing the world, values written between steps that are not
+    /// finite ([`StepError::NonFiniteInput`]): a NaN velocity once failed the world for good,
+    /// and a body's NaN position was named as a fluid particle's velocity. Only what was
+    /// handed out since the last check is looked at.
+    fn check_inputs(&mut self) -> Result<(), StepError> {
+        let refuse = |body, particle, quantity| StepError::NonFiniteInput {
+            step: self.steps,
+            time: self.time,
+            body,
+            particle,
+            quantity,
+        };
+        if self.velocities_edited
+            && let Some(i) = self
+                .velocities
+                .par_iter()
+                .position_first(|v| !v.iter().all(|c| c.is_finite()))
+        {
+            return Err(refuse(None, i, "velocity"));
+        }
+        if let Some((body, k, quantity)) = self.boundary.check_motion() {
+            return Err(refuse(Some(body.index()), k, quantity));
+        }
+        self.velocities_edited = false;
+        Ok(())
     }
 
     fn try_step(&mut self) -> Result<StepInfo, StepError> {

@@ -276,11 +276,63 @@ fn an_unstable_step_is_an_error_with_step_time_and_particle() {
             assert!(*particle < world.positions().len());
             assert!(*step < 200);
         }
+        StepError::NonFiniteInput { .. } => panic!("nothing was written between steps: {err}"),
     }
     let msg = err.to_string();
     assert!(msg.contains("step") && msg.contains("particle"), "{msg}");
     // The world does not carry on.
     assert_eq!(world.step().unwrap_err(), err);
+}
+
+/// A NaN or infinite value an engine writes between steps — a fluid velocity, a movable
+/// body's particle position or velocity — is refused by the next step, naming the particle
+/// and the quantity, before anything moves; written anew, the step is taken. (A NaN velocity
+/// once failed the world for good; a body's NaN position was named as fluid particle 0's
+/// velocity, and its infinite velocity was taken, every later step then at `dt_min`.)
+#[test]
+fn non_finite_values_written_between_steps_are_refused_and_do_not_stick() {
+    let mut world = World::new(base()).unwrap();
+    let post = sph_core::sample_box_surface([0.3, 0.02, 0.02], [0.35, 0.2, 0.07], 0.02);
+    let body = world.add_boundary_body(&post, true).unwrap();
+    world.step().unwrap();
+    let before = (world.positions().to_vec(), world.time());
+    let refused = |world: &mut World| match world.step() {
+        Err(StepError::NonFiniteInput {
+            body,
+            particle,
+            quantity,
+            ..
+        }) => (body, particle, quantity),
+        other => panic!("not refused: {other:?}"),
+    };
+    let i = world.positions().len() / 2;
+    world.velocities_mut()[i].y = f32::NAN;
+    assert_eq!(refused(&mut world), (None, i, "velocity"));
+    assert_eq!((world.positions().to_vec(), world.time()), before);
+    world.velocities_mut()[i].y = 0.0;
+    world.step().expect("taken once the velocity is finite");
+    for (k, quantity) in [(3, "position"), (5, "velocity")] {
+        let (x, v) = world.body_motion_mut(body);
+        let saved = (x[k], v[k]);
+        match quantity {
+            "position" => x[k].x = f32::NAN,
+            _ => v[k].z = f32::INFINITY,
+        }
+        assert_eq!(refused(&mut world), (Some(body.index()), k, quantity));
+        let (x, v) = world.body_motion_mut(body);
+        (x[k], v[k]) = saved;
+        world
+            .step()
+            .expect("taken once the body's motion is finite");
+    }
+    let msg = {
+        world.velocities_mut()[0].x = f32::INFINITY;
+        world.step().unwrap_err().to_string()
+    };
+    assert!(
+        msg.contains("fluid particle 0 has a non-finite velocity"),
+        "{msg}"
+    );
 }
 
 #[test]

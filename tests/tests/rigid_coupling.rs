@@ -655,3 +655,23 @@ fn a_body_whose_type_changed_in_rapier_is_refused() {
         .expect("decoupled all the same");
     coupling.step(&mut fluid).expect("steps again");
 }
+
+/// A Rapier step below `MIN_RIGID_STEP` is refused by name (10⁻¹² s was taken, and the next
+/// step ran 8.5·10⁸ Rapier substeps); the bound itself is taken.
+#[test]
+fn a_rigid_step_below_the_bound_is_refused() {
+    let (_, mut coupling) = tank(0.02, [0.4, 0.4, 0.4], Aabb::new([0.0; 3], [0.1; 3]));
+    for dt in [
+        1e-12,
+        0.5 * sph_rigid_couple::MIN_RIGID_STEP,
+        f32::NAN,
+        f32::INFINITY,
+    ] {
+        let e = coupling.set_max_rigid_step(dt).unwrap_err();
+        assert!(e.to_string().starts_with("max_rigid_step"), "{e}");
+    }
+    assert_eq!(coupling.max_rigid_step(), 1.0 / 600.0, "unchanged");
+    coupling
+        .set_max_rigid_step(sph_rigid_couple::MIN_RIGID_STEP)
+        .expect("the bound");
+}
