@@ -15,7 +15,7 @@
 //! every step through [`Boundary::body_motion_mut`]. Volumes are computed once, when
 //! the body is added, over its own particles; they are invariant under its rigid motion.
 
-use crate::{CubicSpline, Grid};
+use crate::{ConfigError, CubicSpline, Grid};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::ops::Range;
@@ -36,12 +36,12 @@ impl BodyId {
 }
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
-struct Body {
+pub(crate) struct Body {
     /// [`Boundary::STATIC`] or [`Boundary::MOVING`].
-    layer: usize,
+    pub(crate) layer: usize,
     /// Its particles in the layer; empty once the body is removed (a body is never added
     /// without particles).
-    range: Range<usize>,
+    pub(crate) range: Range<usize>,
 }
 
 /// Boundary particles that share a grid: all static bodies, or all movable ones.
@@ -410,17 +410,17 @@ impl Boundary {
 }
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
-struct LayerState {
-    positions: Vec<Vector3<f32>>,
-    velocities: Vec<Vector3<f32>>,
-    volumes: Vec<f32>,
+pub(crate) struct LayerState {
+    pub(crate) positions: Vec<Vector3<f32>>,
+    pub(crate) velocities: Vec<Vector3<f32>>,
+    pub(crate) volumes: Vec<f32>,
 }
 
 /// A boundary's particles and bodies, as a checkpoint holds them.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub(crate) struct BoundaryState {
-    layers: [LayerState; 2],
-    bodies: Vec<Body>,
+    pub(crate) layers: [LayerState; 2],
+    pub(crate) bodies: Vec<Body>,
 }
 
 impl BoundaryState {
@@ -430,18 +430,83 @@ impl BoundaryState {
         self.layers[b.layer].positions.get(b.range.clone())
     }
 
-    pub(crate) fn is_consistent(&self) -> bool {
+    /// Refuses a saved boundary that no world could have written: arrays of different
+    /// lengths, bodies whose particle ranges overlap, leave a gap or lie outside their layer
+    /// (each layer's particles are its bodies', one after another in the order they were
+    /// added), and positions, velocities or volumes that are not finite (volumes positive).
+    pub(crate) fn check(&self) -> Result<(), ConfigError> {
         let [fixed, moving] = &self.layers;
         let sizes_agree = fixed.velocities.is_empty()
             && fixed.volumes.len() == fixed.positions.len()
             && moving.velocities.len() == moving.positions.len()
             && moving.volumes.len() == moving.positions.len();
-        sizes_agree
-            && self.bodies.iter().all(|b| {
-                b.layer < 2
-                    && b.range.start <= b.range.end
-                    && b.range.end <= self.layers[b.layer].positions.len()
-            })
+        if !sizes_agree {
+            return Err(ConfigError::new(
+                "boundary.layers",
+                "particle arrays of different lengths",
+            ));
+        }
+        for (k, layer) in self.layers.iter().enumerate() {
+            let mut end = 0;
+            for (b, body) in self.bodies.iter().enumerate() {
+                if body.layer >= 2 {
+                    return Err(ConfigError::new(
+                        format!("boundary.bodies[{b}].layer"),
+                        format!("{} is not a layer (0 static, 1 movable)", body.layer),
+                    ));
+                }
+                if body.layer != k || body.range.is_empty() {
+                    continue;
+                }
+                if body.range.start != end || body.range.end > layer.positions.len() {
+                    return Err(ConfigError::new(
+                        format!("boundary.bodies[{b}].range"),
+                        format!(
+                            "particles {:?} do not follow the layer's previous body, which \
+                             ends at {end}, within its {} particles",
+                            body.range,
+                            layer.positions.len()
+                        ),
+                    ));
+                }
+                end = body.range.end;
+            }
+            if end != layer.positions.len() {
+                return Err(ConfigError::new(
+                    format!("boundary.layers[{k}]"),
+                    format!(
+                        "its bodies hold {end} of its {} particles",
+                        layer.positions.len()
+                    ),
+                ));
+            }
+            let finite = |v: &Vector3<f32>| v.iter().all(|c| c.is_finite());
+            for (name, values) in [
+                ("positions", &layer.positions),
+                ("velocities", &layer.velocities),
+            ] {
+                if let Some(i) = values.iter().position(|v| !finite(v)) {
+                    return Err(ConfigError::new(
+                        format!("boundary.layers[{k}].{name}"),
+                        format!("particle {i} is not finite: {:?}", values[i]),
+                    ));
+                }
+            }
+            if let Some(i) = layer
+                .volumes
+                .iter()
+                .position(|v| !(v.is_finite() && *v > 0.0))
+            {
+                return Err(ConfigError::new(
+                    format!("boundary.layers[{k}].volumes"),
+                    format!(
+                        "particle {i}'s volume {} is not positive and finite",
+                        layer.volumes[i]
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 }
 

@@ -281,14 +281,31 @@ impl World {
                     || state.viscous_warm_start.len() == state.positions.len()
             }
         };
-        if state.velocities.len() != state.positions.len()
-            || !pressures_fit
-            || !warm_fits
-            || !state.boundary.is_consistent()
-        {
+        if state.velocities.len() != state.positions.len() || !pressures_fit || !warm_fits {
             return Err(ConfigError::new(
                 "state",
                 "particle arrays of different lengths",
+            ));
+        }
+        state.boundary.check()?;
+        if let Some(i) = state.pressures.iter().position(|p| !p.is_finite()) {
+            return Err(ConfigError::new(
+                "pressures",
+                format!(
+                    "particle {i}'s pressure {} is not finite",
+                    state.pressures[i]
+                ),
+            ));
+        }
+        if let Some(i) =
+            (state.viscous_warm_start.iter()).position(|v| !v.iter().all(|c| c.is_finite()))
+        {
+            return Err(ConfigError::new(
+                "viscous_warm_start",
+                format!(
+                    "particle {i}'s {:?} is not finite",
+                    state.viscous_warm_start[i]
+                ),
             ));
         }
         // Steps end frames by cutting the step to the next frame's end: a clock already past
@@ -1714,6 +1731,72 @@ mod tests {
         let mut state = open.state();
         state.config.walls = true;
         assert_eq!(World::from_state(state).unwrap_err().field, "walls");
+    }
+
+    /// A saved boundary no world could have written is refused by name: bodies whose
+    /// particles overlap or leave a gap, a body moved to the other layer, values that are not
+    /// finite, and DFSPH's pressures too. (An overlapping range was taken, and a later call
+    /// panicked out of bounds; an infinite volume failed the next step naming a fluid
+    /// particle.) A state with a removed body restores.
+    #[test]
+    fn a_state_with_an_impossible_boundary_is_refused() {
+        let mut config = Config::new(0.05, Aabb::new([0.0; 3], [1.0, 1.0, 0.5]));
+        config.fluid = vec![Aabb::new([0.0; 3], [0.4, 0.4, 0.4])];
+        config.solver = Solver::Dfsph(Default::default());
+        let mut world = World::new(config).unwrap();
+        let [a, b, c] = [0.5_f32, 0.7, 0.85].map(|x| {
+            let points = sample_box_surface([x, 0.05, 0.05], [x + 0.1, 0.2, 0.2], 0.1);
+            world.add_boundary_body(&points, true).unwrap()
+        });
+        world.remove_boundary_body(b).unwrap();
+        world.step().unwrap();
+        let good = world.state();
+        World::from_state(good.clone()).expect("restores");
+        let c_start = good.boundary.bodies[c.index()].range.start;
+        type Edit = fn(&mut WorldState, usize);
+        let edits: [(Edit, &str); 7] = [
+            (
+                |s, c| s.boundary.bodies[c].range.start -= 1,
+                "boundary.bodies[3].range",
+            ),
+            (
+                |s, c| s.boundary.bodies[c].range.start += 1,
+                "boundary.bodies[3].range",
+            ),
+            (
+                |s, _| s.boundary.bodies[1].layer = 0,
+                "boundary.bodies[1].range",
+            ),
+            (
+                |s, k| s.boundary.layers[1].positions[k].x = f32::NAN,
+                "boundary.layers[1].positions",
+            ),
+            (
+                |s, k| s.boundary.layers[1].velocities[k].y = f32::INFINITY,
+                "boundary.layers[1].velocities",
+            ),
+            (
+                |s, k| s.boundary.layers[0].volumes[k] = f32::INFINITY,
+                "boundary.layers[0].volumes",
+            ),
+            (|s, k| s.pressures[k] = f32::NAN, "pressures"),
+        ];
+        for (edit, field) in edits {
+            let mut state = good.clone();
+            edit(
+                &mut state,
+                if field.ends_with("range") {
+                    c.index()
+                } else {
+                    c_start
+                },
+            );
+            let Err(e) = World::from_state(state) else {
+                panic!("restored an impossible boundary ({field})")
+            };
+            assert_eq!(e.field, field, "{e}");
+        }
+        assert_eq!(a.index(), 1);
     }
 
     /// A body removed from a world leaves nothing behind: the world steps bit for bit as one
