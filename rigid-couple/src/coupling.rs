@@ -241,6 +241,16 @@ impl Coupling {
                 })?,
             );
         }
+        let mass = body.mass();
+        if body.is_dynamic() && !(mass.is_finite() && mass > 0.0) {
+            return Err(CouplingError::Body {
+                name,
+                reason: format!(
+                    "a dynamic body's mass must be positive and finite, got {mass} kg (its \
+                     colliders' volume times density)"
+                ),
+            });
+        }
         let movable = !body.is_fixed();
         let pose = *body.position();
         let world_points: Vec<Vector3<f32>> = local

@@ -16,7 +16,10 @@ pub enum CouplingError {
     /// A shape kind that has no surface sampling (a half-space, height field, polyline, …).
     #[error("shape {0} cannot be sampled into boundary particles")]
     UnsupportedShape(String),
-    /// Sampling parameters out of range.
+    /// A shape whose dimensions are NaN, infinite or negative, or all zero.
+    #[error("shape: {0}")]
+    Shape(String),
+    /// Sampling parameters out of range, or a shape too large to sample at its spacing.
     #[error("sampling: {0}")]
     Sampling(String),
     /// A triangle mesh that is not a closed surface, or an OBJ file that could not be read.

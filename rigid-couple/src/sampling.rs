@@ -52,6 +52,15 @@ pub fn sample_shape(shape: &dyn Shape, sampling: &Sampling) -> Result<Vec<Vector
             "inset {e} must be non-negative and finite"
         )));
     }
+    check_dimensions(shape)?;
+    let planned = planned_samples(shape, s);
+    if planned > sph_core::MAX_PARTICLES as f64 {
+        return Err(CouplingError::Sampling(format!(
+            "the shape would take some {planned:.3e} samples at spacing {s}, more than the {} \
+             a world can index",
+            sph_core::MAX_PARTICLES
+        )));
+    }
     let mut points = Vec::new();
     match shape.shape_type() {
         ShapeType::Ball => {
@@ -110,6 +119,155 @@ pub fn sample_shape(shape: &dyn Shape, sampling: &Sampling) -> Result<Vec<Vector
         }
     }
     Ok(points)
+}
+
+/// Refuses a primitive whose dimensions are NaN, infinite or negative, or all zero (a
+/// point, which no fluid particle would feel and which gives a dynamic body no mass); a
+/// zero thickness on some axes is a sheet or a line, sampled as such. Meshes are checked by
+/// their sampling, compounds part by part.
+fn check_dimensions(shape: &dyn Shape) -> Result<(), CouplingError> {
+    let (kind, dims): (&str, Vec<(&str, f32)>) = match shape.shape_type() {
+        ShapeType::Ball => (
+            "ball",
+            vec![("radius", shape.as_ball().expect("ball").radius)],
+        ),
+        ShapeType::Cuboid => {
+            let h = shape.as_cuboid().expect("cuboid").half_extents;
+            (
+                "cuboid",
+                vec![
+                    ("half extent x", h.x),
+                    ("half extent y", h.y),
+                    ("half extent z", h.z),
+                ],
+            )
+        }
+        ShapeType::Cylinder => {
+            let c = shape.as_cylinder().expect("cylinder");
+            (
+                "cylinder",
+                vec![("half height", c.half_height), ("radius", c.radius)],
+            )
+        }
+        ShapeType::Cone => {
+            let c = shape.as_cone().expect("cone");
+            (
+                "cone",
+                vec![("half height", c.half_height), ("radius", c.radius)],
+            )
+        }
+        ShapeType::Capsule => {
+            let c = shape.as_capsule().expect("capsule");
+            let length = (c.segment.b - c.segment.a).length();
+            (
+                "capsule",
+                vec![("segment length", length), ("radius", c.radius)],
+            )
+        }
+        ShapeType::ConvexPolyhedron | ShapeType::TriMesh => {
+            let v: &[Vector] = match shape.as_trimesh() {
+                Some(m) => m.vertices(),
+                None => shape.as_convex_polyhedron().expect("polyhedron").points(),
+            };
+            if let Some(i) = v.iter().position(|p| !p.is_finite()) {
+                return Err(CouplingError::Mesh(format!(
+                    "vertex {i} is not finite: {:?}",
+                    v[i]
+                )));
+            }
+            return Ok(());
+        }
+        _ => return Ok(()),
+    };
+    if let Some((name, d)) = dims.iter().find(|(_, d)| !(d.is_finite() && *d >= 0.0)) {
+        return Err(CouplingError::Shape(format!(
+            "{kind} {name} {d} must be non-negative and finite"
+        )));
+    }
+    if dims.iter().all(|(_, d)| *d == 0.0) {
+        return Err(CouplingError::Shape(format!(
+            "{kind} has no extent: every dimension is 0"
+        )));
+    }
+    Ok(())
+}
+
+/// An upper bound on the samples [`sample_shape`] places on `shape` at spacing `s` (the
+/// inset only removes some), counted without placing them, in floating point so that a
+/// shape far too large for its spacing gives a count rather than an overflow.
+fn planned_samples(shape: &dyn Shape, s: f32) -> f64 {
+    let s = s as f64;
+    let n = |length: f32| (length as f64 / s).ceil().max(0.0);
+    // A ring's points, and a disc's (its centre and rings).
+    let ring = |rho: f32| (std::f64::consts::TAU * rho as f64 / s).ceil().max(3.0);
+    let disc = |rho: f32| 1.0 + n(rho) * ring(rho);
+    match shape.shape_type() {
+        ShapeType::Ball => {
+            let r = shape.as_ball().expect("ball").radius;
+            (n(PI * r).max(2.0) + 1.0) * ring(r)
+        }
+        ShapeType::Cuboid => {
+            let h = shape.as_cuboid().expect("cuboid").half_extents;
+            let m = [h.x, h.y, h.z].map(|e| n(2.0 * e) + 1.0);
+            if m.contains(&1.0) {
+                m.iter().product()
+            } else {
+                // The lattice's points less its interior's, expanded as in `sph_core`.
+                2.0 * (m[0] * m[1] + m[0] * m[2] + m[1] * m[2]) - 4.0 * (m[0] + m[1] + m[2]) + 8.0
+            }
+        }
+        ShapeType::Cylinder => {
+            let c = shape.as_cylinder().expect("cylinder");
+            (n(2.0 * c.half_height) + 1.0) * ring(c.radius) + 2.0 * disc(c.radius)
+        }
+        ShapeType::Cone => {
+            let c = shape.as_cone().expect("cone");
+            let height = 2.0 * c.half_height;
+            let slant = (height * height + c.radius * c.radius).sqrt();
+            (n(slant) + 1.0) * ring(c.radius) + n(height) + 1.0 + disc(c.radius)
+        }
+        ShapeType::Capsule => {
+            let c = shape.as_capsule().expect("capsule");
+            let length = (c.segment.b - c.segment.a).length();
+            (n(length) + 1.0) * ring(c.radius)
+                + 2.0 * n(FRAC_PI_2 * c.radius).max(1.0) * ring(c.radius)
+                + ring(c.radius).max(1.0)
+        }
+        ShapeType::ConvexPolyhedron | ShapeType::TriMesh => {
+            let (vertices, triangles) = match shape.as_trimesh() {
+                Some(m) => (m.vertices().to_vec(), m.indices().to_vec()),
+                None => shape
+                    .as_convex_polyhedron()
+                    .expect("polyhedron")
+                    .to_trimesh(),
+            };
+            // The vertices, then each triangle's interior lattice and half of its edges'
+            // (a closed mesh's edge has two triangles; an edge's intervals are at most those
+            // of its triangle's longest edge; an open mesh is refused before sampling).
+            vertices.len() as f64
+                + triangles
+                    .iter()
+                    .map(|t| {
+                        let p =
+                            t.map(|i| vertices.get(i as usize).copied().unwrap_or(Vector::ZERO));
+                        let longest = (p[1] - p[0])
+                            .length()
+                            .max((p[2] - p[1]).length())
+                            .max((p[0] - p[2]).length());
+                        let k = n(longest).max(1.0);
+                        1.5 * (k - 1.0) + (k - 1.0) * (k - 2.0).max(0.0) / 2.0
+                    })
+                    .sum::<f64>()
+        }
+        ShapeType::Compound => shape
+            .as_compound()
+            .expect("compound")
+            .shapes()
+            .iter()
+            .map(|(_, part)| planned_samples(part.as_ref(), s as f32))
+            .sum(),
+        _ => 0.0,
+    }
 }
 
 /// A circle of radius `rho` about `centre` in the plane spanned by `u` and `w`, with points
@@ -641,6 +799,58 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The count bound holds for every test shape and is not loose by more than a small
+    /// factor, so that it refuses only shapes truly too large.
+    #[test]
+    fn planned_samples_bound_the_samples() {
+        for spacing in [0.04, 0.013] {
+            for (name, shape, _) in shapes() {
+                let sampling = Sampling {
+                    spacing,
+                    inset: 0.01,
+                };
+                let placed = sample_shape(shape.as_ref(), &sampling).unwrap().len() as f64;
+                let planned = planned_samples(shape.as_ref(), spacing);
+                assert!(
+                    planned >= placed && planned <= 4.0 * placed + 64.0,
+                    "{name} at {spacing}: {planned} planned for {placed} placed"
+                );
+            }
+        }
+    }
+
+    /// Shapes with a NaN, infinite, negative or all-zero size are refused, naming the
+    /// dimension (they were sampled into one point: a dynamic body of no or negative mass); a
+    /// sheet of zero thickness is sampled; a shape far too large for its spacing is refused
+    /// before anything is placed (a ball of 10⁴ m asked for 9 TB).
+    #[test]
+    fn degenerate_and_oversized_shapes_are_refused() {
+        let sampling = Sampling {
+            spacing: 0.04,
+            inset: 0.01,
+        };
+        let refused = |shape: SharedShape, says: &str| {
+            let e = sample_shape(shape.as_ref(), &sampling)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(says), "{e}");
+        };
+        refused(SharedShape::ball(-0.1), "ball radius -0.1");
+        refused(SharedShape::ball(f32::NAN), "ball radius NaN");
+        refused(SharedShape::ball(0.0), "ball has no extent");
+        refused(SharedShape::cuboid(0.0, 0.0, 0.0), "cuboid has no extent");
+        refused(
+            SharedShape::cuboid(0.1, f32::INFINITY, 0.1),
+            "half extent y inf",
+        );
+        refused(SharedShape::cylinder(0.0, 0.0), "cylinder has no extent");
+        refused(SharedShape::cone(-1.0, 0.2), "cone half height -1");
+        refused(SharedShape::ball(1.0e4), "more than");
+        refused(SharedShape::cuboid(1.0e4, 1.0e4, 1.0e4), "more than");
+        let sheet = sample_shape(SharedShape::cuboid(0.2, 0.0, 0.2).as_ref(), &sampling).unwrap();
+        assert!(sheet.len() > 50, "{}", sheet.len());
     }
 
     #[test]

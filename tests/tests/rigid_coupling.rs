@@ -675,3 +675,30 @@ fn a_rigid_step_below_the_bound_is_refused() {
         .set_max_rigid_step(sph_rigid_couple::MIN_RIGID_STEP)
         .expect("the bound");
 }
+
+/// Bodies that cannot be simulated are refused by `add_body`, naming why, and nothing is
+/// added: a negative or zero size (sampled into one point, a dynamic body of negative or no
+/// mass), a dynamic body of zero density (a mass of 0 kg, which never moved).
+#[test]
+fn degenerate_bodies_are_refused() {
+    let (mut fluid, mut coupling) =
+        tank(0.02, [0.6, 0.4, 0.4], Aabb::new([0.0; 3], [0.2, 0.2, 0.2]));
+    let boundary = fluid.boundary().len();
+    for (collider, says) in [
+        (ColliderBuilder::ball(-0.1), "ball radius -0.1"),
+        (ColliderBuilder::ball(0.0), "ball has no extent"),
+        (
+            ColliderBuilder::ball(0.05).density(0.0),
+            "mass must be positive",
+        ),
+    ] {
+        let (handle, _) = coupling.physics_mut().insert(
+            RigidBodyBuilder::dynamic().translation(Vector::new(0.4, 0.3, 0.2)),
+            collider,
+        );
+        let e = coupling.add_body(&mut fluid, "b", handle).unwrap_err();
+        assert!(e.to_string().contains(says), "{e}");
+        assert!(coupling.bodies().is_empty());
+        assert_eq!(fluid.boundary().len(), boundary);
+    }
+}
