@@ -361,6 +361,18 @@ fn bad_scene_files_name_the_key_and_line() {
             Some(21),
         ),
         (
+            "a sampling frequency of 1e30 (a step ran for good, deaf to Ctrl-C)",
+            "position = [0.7, 0.1, 0.5]",
+            &["position = [0.7, 0.1, 0.5]\n\n[diffuse]\nk_max = 1e30"],
+            Some(21),
+        ),
+        (
+            "an emission range of 1e30 (a step ran for good, deaf to Ctrl-C)",
+            "position = [0.7, 0.1, 0.5]",
+            &["position = [0.7, 0.1, 0.5]\n\n[diffuse]\nemission_range = [1e30, 1.0]"],
+            Some(21),
+        ),
+        (
             "duplicate name",
             "position = [0.7, 0.1, 0.5]",
             &[

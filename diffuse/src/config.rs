@@ -38,6 +38,16 @@ pub struct KindParams {
     pub k_t: f32,
 }
 
+/// The largest `k_max` (1/s): 500 times the paper's largest (200, scene 1). **\[choice\]** A
+/// bound, because each emitter draws up to `k_max·Δt` particles a step whatever the cap:
+/// `10³⁰` once made a step run for good, out of reach of Ctrl-C.
+pub const MAX_SAMPLING_FREQUENCY: f32 = 1.0e5;
+
+/// The largest emission range `K_h`, `K_r`: 50 times the paper's largest (20, scene 2).
+/// **\[choice\]** A bound, because the paths of particles placed that far are checked against
+/// the bodies cell by cell: `10³⁰` once made a step run for good.
+pub const MAX_EMISSION_RANGE: f32 = 1000.0;
+
 /// Everything the diffuse pass needs besides the fluid.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DiffuseConfig {
@@ -159,6 +169,15 @@ impl DiffuseConfig {
             }
         }
         finite_non_negative("k_max", self.k_max)?;
+        if self.k_max > MAX_SAMPLING_FREQUENCY {
+            return err(
+                "k_max",
+                format!(
+                    "must be at most {MAX_SAMPLING_FREQUENCY} /s, got {}",
+                    self.k_max
+                ),
+            );
+        }
         if !(self.lifetime.is_finite() && self.lifetime > 0.0) {
             return err(
                 "lifetime",
@@ -167,6 +186,12 @@ impl DiffuseConfig {
         }
         for (k, v) in self.emission_range.iter().enumerate() {
             finite_non_negative(&format!("emission_range[{k}]"), *v)?;
+            if *v > MAX_EMISSION_RANGE {
+                return err(
+                    &format!("emission_range[{k}]"),
+                    format!("must be at most {MAX_EMISSION_RANGE}, got {v}"),
+                );
+            }
         }
         for (name, p) in [
             ("spray", self.spray),

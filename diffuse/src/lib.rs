@@ -25,7 +25,10 @@ pub mod rng;
 pub mod two_way;
 pub mod wave_crest;
 
-pub use config::{DiffuseConfig, DiffuseConfigError, KindParams, Range, Rule};
+pub use config::{
+    DiffuseConfig, DiffuseConfigError, KindParams, MAX_EMISSION_RANGE, MAX_SAMPLING_FREQUENCY,
+    Range, Rule,
+};
 pub use fluid::{FluidColumns, FluidState, FluidStateError, ObstacleSet, Obstacles};
 pub use particles::{DiffuseParticles, Fate, Kind, Removed};
 
