@@ -1,12 +1,26 @@
 //! `sph`: runs scenes to MCAP recordings, inspects and repairs recordings, and benchmarks.
 
-/// `println!` that does not panic when standard output is closed (`sph run … | head`): the
-/// lines are dropped and the command goes on to finish its work.
+/// `println!` that does not panic when standard output cannot be written: the command goes
+/// on to finish its work, and where the output was lost for another reason than a reader
+/// that went away (`sph run … | head`), such as a full disk, `main` reports it and fails.
 macro_rules! say {
     ($($t:tt)*) => {{
         use std::io::Write as _;
-        let _ = writeln!(std::io::stdout(), $($t)*);
+        if let Err(e) = writeln!(std::io::stdout(), $($t)*) {
+            $crate::stdout_failed(e);
+        }
     }};
+}
+
+/// The first error writing standard output other than a broken pipe.
+static STDOUT_ERROR: std::sync::Mutex<Option<std::io::Error>> = std::sync::Mutex::new(None);
+
+/// Keeps `e` for `main` to report, unless the reader went away or an error is kept already.
+fn stdout_failed(e: std::io::Error) {
+    if e.kind() != std::io::ErrorKind::BrokenPipe {
+        let mut kept = STDOUT_ERROR.lock().unwrap_or_else(|p| p.into_inner());
+        kept.get_or_insert(e);
+    }
 }
 
 mod bench;
@@ -329,7 +343,22 @@ impl DiffuseArgs {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    match dispatch(cli) {
+    let result = dispatch(cli);
+    if let Err(e) = std::io::Write::flush(&mut std::io::stdout()) {
+        stdout_failed(e);
+    }
+    let lost = STDOUT_ERROR
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .take();
+    match result {
+        Ok(_) if lost.is_some() => {
+            eprintln!(
+                "error: cannot write to standard output: {}",
+                lost.expect("an error")
+            );
+            ExitCode::from(2)
+        }
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
@@ -421,7 +450,12 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                     } else {
                         p.default_radius
                     };
-                    print!("# {}: {}\n{}", p.name, p.about, p.scene(r).to_toml());
+                    say!(
+                        "# {}: {}\n{}",
+                        p.name,
+                        p.about,
+                        p.scene(r).to_toml().trim_end()
+                    );
                 }
             }
             Ok(ExitCode::SUCCESS)

@@ -122,6 +122,32 @@ fn every_preset_runs_and_records_its_bodies() {
     }
 }
 
+/// Output that cannot be written (standard output on a full disk) is an error, where
+/// printing a scene once panicked (status 101) and `sph info --json` exited 0 with nothing
+/// written; a reader that goes away (`| head`) is not.
+#[test]
+fn standard_output_that_cannot_be_written_is_an_error() {
+    let Ok(full) = std::fs::OpenOptions::new().write(true).open("/dev/full") else {
+        eprintln!("no /dev/full here: skipped");
+        return;
+    };
+    let o = sph()
+        .args(["scene", "dam-break"])
+        .stdout(full)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("cannot write to standard output"), "{err}");
+    let mut child = sph()
+        .args(["scene", "dam-break"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    assert!(child.wait().unwrap().success());
+}
+
 #[test]
 fn a_printed_preset_runs_as_a_scene_file() {
     let file = temp("printed.toml");
