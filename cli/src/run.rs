@@ -685,12 +685,66 @@ fn check_outputs(opts: &RunOptions, settings: &Settings, out: &Path) -> Result<(
             }
         }
     }
+    if let Some(dir) = &settings.ply {
+        check_ply_folder(dir, &named)?;
+    }
     check_recording_replaceable(out).map_err(|e| anyhow!("--out: {e}"))?;
     check_recording_replaceable(&partial)
         .map_err(|e| anyhow!("the recording's scratch file: {e}"))?;
     checkpoint::check_writable(&settings.checkpoint).map_err(|e| anyhow!("--checkpoint: {e}"))?;
     if let Some(report) = &opts.report {
         check_replaceable(report, b"{", "a JSON report").map_err(|e| anyhow!("--report: {e}"))?;
+    }
+    Ok(())
+}
+
+/// Whether `name` is one the run writes into `--ply`: `frame_NNNNN.ply`, `diffuse_NNNNN.ply`,
+/// or either's scratch file (`….ply.partial`).
+fn is_ply_frame_name(name: &str) -> bool {
+    let stem = name
+        .strip_suffix(".ply")
+        .or_else(|| name.strip_suffix(".ply.partial"));
+    stem.and_then(|s| {
+        s.strip_prefix("frame_")
+            .or_else(|| s.strip_prefix("diffuse_"))
+    })
+    .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// Refuses a `--ply` folder where the run's frame files would overwrite another of its
+/// outputs (`named`) or a file that is not a PLY point cloud under one of their names: the
+/// run ran to its end and then lost its recording to the name clash, or wrote a frame over
+/// the report.
+fn check_ply_folder(dir: &Path, named: &[(&str, &Path)]) -> Result<()> {
+    let same_dir = |p: &Path| {
+        let p = if p.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            p
+        };
+        matches!((p.canonicalize(), dir.canonicalize()), (Ok(a), Ok(b)) if a == b)
+    };
+    for (flag, path) in named {
+        if path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(is_ply_frame_name)
+            && path.parent().is_some_and(same_dir)
+        {
+            bail!(
+                "{flag} {} is one of the frame files --ply writes into {}",
+                path.display(),
+                dir.display()
+            );
+        }
+    }
+    let entries = std::fs::read_dir(dir).map_err(|e| anyhow!("--ply {}: {e}", dir.display()))?;
+    for entry in entries.flatten() {
+        let path = entry.path();
+        if entry.file_name().to_str().is_some_and(is_ply_frame_name) {
+            sph_io::files::check_replaceable(&path, b"ply\n", "a PLY point cloud")
+                .map_err(|e| anyhow!("--ply: {e}"))?;
+        }
     }
     Ok(())
 }

@@ -520,6 +520,39 @@ fn outputs_never_replace_inputs_or_files_of_another_kind() {
     ] {
         assert!(!dir.join(name).exists(), "{name} was written");
     }
+    // Into `--ply`: no other output among its frame files, and no file of another kind
+    // under one of their names (a run once went to its end and then lost its recording to
+    // the clash, wrote a frame over its report, or deleted a frame with its checkpoint).
+    let ply = p("ply");
+    for (flag, name) in [
+        ("--out", "frame_00003.ply"),
+        ("--report", "frame_00001.ply"),
+        ("--checkpoint", "diffuse_00002.ply"),
+    ] {
+        let mut args: Vec<String> = vec![s.clone(), "--ply".into(), ply.clone()];
+        if flag != "--out" {
+            args.extend(["--out".into(), p("j.mcap")]);
+        }
+        args.extend([flag.into(), format!("{ply}/{name}")]);
+        let o = sph().args(["run", "--quiet"]).args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{flag}: {err}");
+        assert!(err.contains("frame files --ply writes"), "{flag}: {err}");
+    }
+    std::fs::create_dir_all(dir.join("ply")).unwrap();
+    std::fs::write(dir.join("ply/frame_00001.ply"), "mine").unwrap();
+    let o = sph()
+        .args(["run", &s, "--quiet", "--out", &p("j.mcap"), "--ply", &ply])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("not a PLY point cloud"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("ply/frame_00001.ply")).unwrap(),
+        "mine"
+    );
+    assert!(!dir.join("j.mcap").exists());
     // A file of another kind at the checkpoint's path stops the run before it starts; an
     // earlier checkpoint there is left alone by a run that writes none (3 frames, fewer
     // than --checkpoint-every).
