@@ -77,6 +77,8 @@ pub fn info(path: &Path, json: bool) -> Result<()> {
             "  state            {}",
             if complete {
                 "complete"
+            } else if sph_io::files::check_not_being_written(path).is_err() {
+                "being written by another process (a run under way)"
             } else {
                 "not closed (no summary): run `sph repair`"
             }

@@ -212,6 +212,17 @@ fn sigkill_leaves_frames_that_repair_recovers() {
     let earlier = [b"\x89MCAP0\r\n".as_slice(), b"an earlier recording"].concat();
     std::fs::write(&dest, &earlier).unwrap();
     let mut child = start_run(&dest, 3);
+    // While the run writes its scratch file, nothing replaces it: a repair in place once
+    // did, and the run then moved the repaired file, short of the frames since, over its
+    // recording. `sph info` says it is being written.
+    let under_way = partial_of(&dest);
+    let o = sph().arg("repair").arg(&under_way).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("another process is writing"), "{err}");
+    let info = sph().arg("info").arg(&under_way).output().unwrap();
+    let text = String::from_utf8_lossy(&info.stdout);
+    assert!(text.contains("being written by another process"), "{text}");
     child.kill().unwrap();
     child.wait().unwrap();
     // What was at --out is as it was; the frames are in the scratch file.

@@ -187,9 +187,30 @@ fn probe_folder(dest: &Path) -> Result<(), String> {
     Ok(())
 }
 
-/// [`check_replaceable`] for an MCAP recording.
+/// [`check_replaceable`] for an MCAP recording, which must also not be one a recorder is
+/// writing ([`check_not_being_written`]).
 pub fn check_recording_replaceable(dest: &Path) -> Result<(), String> {
-    check_replaceable(dest, mcap::MAGIC, "an MCAP recording")
+    check_replaceable(dest, mcap::MAGIC, "an MCAP recording")?;
+    check_not_being_written(dest)
+}
+
+/// Refuses a file that a [`crate::Recorder`] is writing (it holds an advisory lock on it until
+/// it is finished): replaced under a running run — its `.partial` file repaired in place, say
+/// — the run went on writing into the unlinked file and then moved the replacement over its
+/// recording, losing the frames since. A file that does not exist passes.
+pub fn check_not_being_written(path: &Path) -> Result<(), String> {
+    let Ok(file) = std::fs::File::open(path) else {
+        return Ok(());
+    };
+    match file.try_lock_shared() {
+        Ok(()) => Ok(()),
+        Err(std::fs::TryLockError::WouldBlock) => Err(format!(
+            "{}: another process is writing this recording",
+            path.display()
+        )),
+        // A file system without locks: nothing to learn.
+        Err(std::fs::TryLockError::Error(_)) => Ok(()),
+    }
 }
 
 #[cfg(test)]

@@ -664,7 +664,9 @@ pub fn repair_with_stop(
         config: String::new(),
         program_version: String::new(),
     });
-    if !crate::files::same_file(source, dest) {
+    if crate::files::same_file(source, dest) {
+        crate::files::check_not_being_written(dest).map_err(RepairError::Destination)?;
+    } else {
         crate::files::check_recording_replaceable(dest).map_err(RepairError::Destination)?;
     }
     let tmp = crate::files::scratch_path(dest);
