@@ -316,20 +316,58 @@ impl<'a> Unpacked<'a> {
     }
 }
 
-/// Decodes a `/fluid` point cloud.
+/// Refuses a column with a value that is not finite (NaN is refused where `nan_only`): a
+/// run never records one (its step fails first), so it is damage, which readers such as the
+/// offline pass would otherwise carry through.
+fn finite<'a>(
+    name: &str,
+    values: impl IntoIterator<Item = &'a f32>,
+    per_point: usize,
+    nan_only: bool,
+) -> Result<(), String> {
+    match values
+        .into_iter()
+        .position(|v| v.is_nan() || (!nan_only && v.is_infinite()))
+    {
+        Some(i) => Err(format!("point {}'s {name} is not finite", i / per_point)),
+        None => Ok(()),
+    }
+}
+
+/// Decodes a `/fluid` point cloud; a value that is not finite is damage.
 pub fn decode_fluid(cloud: &PointCloud) -> Result<FluidFrame, String> {
     let u = Unpacked::new(cloud)?;
-    Ok(FluidFrame {
+    let f = FluidFrame {
         positions: u
             .vec3(["x", "y", "z"])?
             .ok_or("the fields x, y, z are missing")?,
         velocities: u.vec3(["vx", "vy", "vz"])?,
         densities: u.floats("density")?,
         pressures: u.floats("pressure")?,
-    })
+    };
+    fluid_values_finite(&f)?;
+    Ok(f)
 }
 
-/// Decodes a `/diffuse` point cloud.
+/// Refuses a fluid frame with a value that is not finite (see [`finite`]); the recorder
+/// refuses to write one.
+pub(crate) fn fluid_values_finite(f: &FluidFrame) -> Result<(), String> {
+    finite("position", f.positions.iter().flatten(), 3, false)?;
+    finite("velocity", f.velocities.iter().flatten().flatten(), 3, false)?;
+    finite("density", f.densities.iter().flatten(), 1, false)?;
+    finite("pressure", f.pressures.iter().flatten(), 1, false)
+}
+
+/// Refuses a diffuse frame with a position or velocity that is not finite, or a lifetime
+/// that is not a number (an engine may insert a particle that never expires).
+pub(crate) fn diffuse_values_finite(d: &DiffuseFrame) -> Result<(), String> {
+    finite("position", d.positions.iter().flatten(), 3, false)?;
+    finite("velocity", d.velocities.iter().flatten(), 3, false)?;
+    finite("lifetime", &d.lifetimes, 1, true)
+}
+
+/// Decodes a `/diffuse` point cloud; a position or velocity that is not finite, or a lifetime
+/// that is not a number, is damage.
 pub fn decode_diffuse(cloud: &PointCloud) -> Result<DiffuseFrame, String> {
     let u = Unpacked::new(cloud)?;
     let missing = |what: &str| format!("the field(s) {what} are missing");
@@ -339,14 +377,16 @@ pub fn decode_diffuse(cloud: &PointCloud) -> Result<DiffuseFrame, String> {
         .into_iter()
         .map(|k| DiffuseKind::from_code(k).ok_or(format!("unknown diffuse kind {k}")))
         .collect::<Result<_, _>>()?;
-    Ok(DiffuseFrame {
+    let d = DiffuseFrame {
         positions: u.vec3(["x", "y", "z"])?.ok_or_else(|| missing("x, y, z"))?,
         velocities: u
             .vec3(["vx", "vy", "vz"])?
             .ok_or_else(|| missing("vx, vy, vz"))?,
         lifetimes: u.floats("lifetime")?.ok_or_else(|| missing("lifetime"))?,
         kinds,
-    })
+    };
+    diffuse_values_finite(&d)?;
+    Ok(d)
 }
 
 fn vec3(x: f64, y: f64, z: f64) -> Option<Vector3> {

@@ -436,6 +436,10 @@ fn check_frame(
                 return refuse(format!("fluid {name}: {len} for {n} positions"));
             }
         }
+        // The reader takes a value that is not finite for damage.
+        if let Err(e) = crate::channels::fluid_values_finite(f) {
+            return refuse(format!("fluid {e}"));
+        }
     }
     if let Some(d) = &frame.diffuse {
         let n = d.positions.len();
@@ -447,6 +451,9 @@ fn check_frame(
             if len != n {
                 return refuse(format!("diffuse {name}: {len} for {n} positions"));
             }
+        }
+        if let Err(e) = crate::channels::diffuse_values_finite(d) {
+            return refuse(format!("diffuse {e}"));
         }
     }
     // `/stats` and `/bodies` carry JSON, which has no NaN or infinity: serde_json would

@@ -560,11 +560,51 @@ fn frames_that_cannot_be_read_back_are_refused() {
     nan.bodies[0].position[1] = f32::INFINITY;
     let e = rec.write_frame(&nan).unwrap_err();
     assert!(e.to_string().contains(".position[1] is not finite"), "{e}");
+    // Nor does a run ever record a position, velocity, density or pressure that is not
+    // finite: the reader takes one for damage.
+    let mut nan = frame(1, fluid(3, 3));
+    nan.fluid.as_mut().unwrap().positions[2][1] = f32::NAN;
+    let e = rec.write_frame(&nan).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("fluid point 2's position is not finite"),
+        "{e}"
+    );
     rec.write_frame(&frame(1, fluid(3, 3))).unwrap();
     rec.finish().unwrap();
     let back = Recording::open(&path).unwrap().read_all();
     assert!(back.error.is_none(), "{:?}", back.error);
     assert_eq!(back.frames.len(), 2);
+}
+
+/// A recording whose `/fluid` holds a value that is not finite (written by another tool, or
+/// bytes damaged under valid CRCs) is read up to that frame and named as damaged there: the
+/// offline pass once carried the NaNs through, and emitted 7 particles where the clean
+/// recording gave 1,007.
+#[test]
+fn a_value_that_is_not_finite_is_damage() {
+    let frames: Vec<Frame> = (0..4).map(frame).collect();
+    let messages = messages_of("to-poison.mcap", &frames);
+    let t2 = frames[2].time_ns;
+    let poisoned: Vec<mcap::Message> = messages
+        .iter()
+        .map(|m| {
+            let mut m = m.clone();
+            if m.channel.topic == "/fluid" && m.log_time == t2 {
+                // Frame 2's y of every point is 0.2: the first occurrence is a position.
+                let y = 0.2_f32.to_le_bytes();
+                let mut data = m.data.into_owned();
+                let at = data.windows(4).position(|w| w == y).expect("a y");
+                data[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+                m.data = std::borrow::Cow::Owned(data);
+            }
+            m
+        })
+        .collect();
+    let back = rewrite("poisoned.mcap", &poisoned, |_| true, |_, m| m.sequence);
+    assert!(back.frames == frames[..2]);
+    let e = back.error.expect("damage").to_string();
+    assert!(e.contains("position is not finite"), "{e}");
 }
 
 /// `/stats` reads back bit for bit, so that a recording copied by `--resume` or `repair` keeps
