@@ -227,11 +227,9 @@ impl Chart {
         s
     }
 
-    /// Writes `<dir>/<name>.svg` and `<dir>/<name>.png`.
-    pub fn write(&self, dir: &Path, fonts: &resvg::usvg::fontdb::Database) -> Result<()> {
+    /// Renders `<dir>/<name>.svg` and `<dir>/<name>.png`, to be written by [`write_all`].
+    pub fn render(&self, dir: &Path, fonts: &resvg::usvg::fontdb::Database) -> Result<[Output; 2]> {
         let svg = self.to_svg();
-        let svg_path = dir.join(format!("{}.svg", self.name));
-        write_output(&svg_path, svg.as_bytes(), b"<svg", "an SVG figure")?;
         let options = resvg::usvg::Options {
             fontdb: std::sync::Arc::new(fonts.clone()),
             ..Default::default()
@@ -241,26 +239,78 @@ impl Chart {
         let mut pixmap = resvg::tiny_skia::Pixmap::new(size.width(), size.height())
             .context("cannot allocate the PNG")?;
         resvg::render(&tree, Default::default(), &mut pixmap.as_mut());
-        let png_path = dir.join(format!("{}.png", self.name));
         let png = pixmap.encode_png().context("cannot encode the PNG")?;
-        write_output(&png_path, &png, b"\x89PNG", "a PNG image")
+        Ok([
+            Output {
+                path: dir.join(format!("{}.svg", self.name)),
+                bytes: svg.into_bytes(),
+                kind: Kind::Svg,
+            },
+            Output {
+                path: dir.join(format!("{}.png", self.name)),
+                bytes: png,
+                kind: Kind::Png,
+            },
+        ])
     }
 }
 
-/// Writes `bytes`, which start with `magic`, to `path` under a scratch name and renames it
-/// into place: a file there of another kind is refused, not overwritten, and a symbolic
-/// link is replaced rather than written through (it once turned a recording it pointed to
-/// into a PNG).
-fn write_output(path: &Path, bytes: &[u8], magic: &[u8], kind: &str) -> Result<()> {
-    if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink()) {
-        bail!(
-            "{} is a symbolic link: plots are not written through links",
-            path.display()
-        );
+/// A file `sph plot` writes.
+pub struct Output {
+    path: PathBuf,
+    bytes: Vec<u8>,
+    kind: Kind,
+}
+
+/// What an [`Output`] holds, and so what an existing file must be to be replaced.
+#[derive(Clone, Copy)]
+enum Kind {
+    Svg,
+    Png,
+    Json,
+}
+
+impl Output {
+    /// Refuses a destination that is a symbolic link (one once turned a recording it pointed
+    /// to into a PNG), a folder, or a file of another kind.
+    fn check(&self) -> Result<()> {
+        let path = &self.path;
+        if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink()) {
+            bail!(
+                "{} is a symbolic link: plots are not written through links",
+                path.display()
+            );
+        }
+        match self.kind {
+            Kind::Svg => sph_io::files::check_replaceable(path, b"<svg", "an SVG figure"),
+            Kind::Png => sph_io::files::check_replaceable(path, b"\x89PNG", "a PNG image"),
+            Kind::Json => sph_io::files::check_json_replaceable(
+                path,
+                |o| {
+                    o.values().all(|c| {
+                        c.as_object()
+                            .is_some_and(|c| c.contains_key("name") && c.contains_key("series"))
+                    })
+                },
+                "a JSON file of sph plot",
+            ),
+        }
+        .map_err(anyhow::Error::msg)
     }
-    sph_io::files::check_replaceable(path, magic, kind).map_err(anyhow::Error::msg)?;
-    sph_io::files::write_replacing(path, bytes)
-        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Writes `outputs`, each under a scratch name renamed into place, once every destination
+/// has been checked: a refused one leaves every file as it was (the figures before it were
+/// once written, and then the command failed).
+fn write_all(outputs: &[Output]) -> Result<()> {
+    for o in outputs {
+        o.check()?;
+    }
+    for o in outputs {
+        sph_io::files::write_replacing(&o.path, &o.bytes)
+            .with_context(|| format!("cannot write {}", o.path.display()))?;
+    }
+    Ok(())
 }
 
 /// A recording's per-frame statistics and the generation rule its scene used.
@@ -440,7 +490,7 @@ pub fn plot(files: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut fonts = resvg::usvg::fontdb::Database::new();
     fonts.load_system_fonts();
-    let mut written = Vec::new();
+    let (mut written, mut outputs) = (Vec::new(), Vec::new());
     let mut data = serde_json::Map::new();
     for s in &stats {
         let dir = if stats.len() == 1 {
@@ -451,7 +501,7 @@ pub fn plot(files: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
         std::fs::create_dir_all(&dir)
             .with_context(|| format!("cannot create {}", dir.display()))?;
         for chart in charts_of(s) {
-            chart.write(&dir, &fonts)?;
+            outputs.extend(chart.render(&dir, &fonts)?);
             written.push(dir.join(&chart.name));
             data.insert(
                 format!("{}/{}", s.label, chart.name),
@@ -461,12 +511,15 @@ pub fn plot(files: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
     }
     if stats.len() > 1 {
         let chart = comparison(&stats);
-        chart.write(out, &fonts)?;
+        outputs.extend(chart.render(out, &fonts)?);
         written.push(out.join(&chart.name));
         data.insert(chart.name.clone(), serde_json::to_value(&chart)?);
     }
-    let json = out.join("plots.json");
-    let text = serde_json::to_string_pretty(&data)?;
-    write_output(&json, text.as_bytes(), b"{", "a JSON file of plots")?;
+    outputs.push(Output {
+        path: out.join("plots.json"),
+        bytes: serde_json::to_string_pretty(&data)?.into_bytes(),
+        kind: Kind::Json,
+    });
+    write_all(&outputs)?;
     Ok(written)
 }

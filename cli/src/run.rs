@@ -656,7 +656,7 @@ fn save_checkpoint(
 /// none would replace a file of another kind: the recording, the checkpoint, the report and
 /// the scene file (or the checkpoint resumed from).
 fn check_outputs(opts: &RunOptions, settings: &Settings, out: &Path) -> Result<()> {
-    use sph_io::files::{check_recording_replaceable, check_replaceable, same_file};
+    use sph_io::files::{check_recording_replaceable, same_file};
     let input = opts.resume.clone().or_else(|| {
         opts.scene
             .as_ref()
@@ -693,7 +693,9 @@ fn check_outputs(opts: &RunOptions, settings: &Settings, out: &Path) -> Result<(
         .map_err(|e| anyhow!("the recording's scratch file: {e}"))?;
     checkpoint::check_writable(&settings.checkpoint).map_err(|e| anyhow!("--checkpoint: {e}"))?;
     if let Some(report) = &opts.report {
-        check_replaceable(report, b"{", "a JSON report").map_err(|e| anyhow!("--report: {e}"))?;
+        let ours = |o: &serde_json::Map<_, _>| o.contains_key("frames") && o.contains_key("bytes");
+        sph_io::files::check_json_replaceable(report, ours, "a JSON report of sph run")
+            .map_err(|e| anyhow!("--report: {e}"))?;
     }
     Ok(())
 }

@@ -171,15 +171,25 @@ fn plots_are_well_formed_and_match_the_stats() {
     let dir = temp("replotted");
     assert!(again(&dir).status.success());
     assert!(again(&dir).status.success());
-    std::fs::write(dir.join("plots.json"), b"notes").unwrap();
-    let o = again(&dir);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("plots.json") && err.contains("not overwritten"),
-        "{err}"
-    );
-    assert_eq!(std::fs::read(dir.join("plots.json")).unwrap(), b"notes");
+    // Refused, it writes nothing (its figures were once written before the refusal); a JSON
+    // file of another program is of another kind too (any file starting with `{` passed).
+    let figure = dir.join("figure16_time_per_frame.svg");
+    for notes in [b"notes".as_slice(), b"{\"mine\": 1}"] {
+        std::fs::write(dir.join("plots.json"), notes).unwrap();
+        // Written by the runs above, then not again by the refused one.
+        std::fs::remove_file(&figure).ok();
+        let o = again(&dir);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(
+            err.contains("plots.json") && err.contains("not overwritten"),
+            "{err}"
+        );
+        assert_eq!(std::fs::read(dir.join("plots.json")).unwrap(), notes);
+        assert!(!figure.exists(), "a figure was written before the refusal");
+    }
+    std::fs::remove_file(dir.join("plots.json")).unwrap();
+    assert!(again(&dir).status.success());
     std::fs::remove_file(dir.join("plots.json")).unwrap();
     let png = dir.join("figure14_diffuse_by_kind.png");
     std::fs::remove_file(&png).unwrap();

@@ -494,6 +494,16 @@ fn outputs_never_replace_inputs_or_files_of_another_kind() {
             ],
             "does not exist",
         ),
+        // Another program's JSON file (any file starting with `{` was overwritten).
+        (
+            vec![
+                "--out".into(),
+                p("k.mcap"),
+                "--report".into(),
+                p("theirs.json"),
+            ],
+            "is not a JSON report",
+        ),
         // Spelled another way before either exists; the resumed run's own scratch file.
         (
             vec![
@@ -515,6 +525,7 @@ fn outputs_never_replace_inputs_or_files_of_another_kind() {
         ),
     ];
     std::fs::create_dir_all(dir.join("sub")).unwrap();
+    std::fs::write(dir.join("theirs.json"), "{\"theirs\": true}").unwrap();
     for (args, named) in cases {
         let o = sph()
             .args(["run", &s, "--quiet"])
@@ -526,8 +537,12 @@ fn outputs_never_replace_inputs_or_files_of_another_kind() {
         assert!(err.contains(named), "{args:?}: {err}");
     }
     assert_eq!(std::fs::read_to_string(&scene).unwrap(), text);
+    assert_eq!(
+        std::fs::read_to_string(dir.join("theirs.json")).unwrap(),
+        "{\"theirs\": true}"
+    );
     for name in [
-        "a.mcap", "b.mcap", "c.mcap", "d.mcap", "e.mcap", "h.mcap", "i.mcap",
+        "a.mcap", "b.mcap", "c.mcap", "d.mcap", "e.mcap", "h.mcap", "i.mcap", "k.mcap",
     ] {
         assert!(!dir.join(name).exists(), "{name} was written");
     }

@@ -353,7 +353,12 @@ pub fn decode_fluid(cloud: &PointCloud) -> Result<FluidFrame, String> {
 /// refuses to write one.
 pub(crate) fn fluid_values_finite(f: &FluidFrame) -> Result<(), String> {
     finite("position", f.positions.iter().flatten(), 3, false)?;
-    finite("velocity", f.velocities.iter().flatten().flatten(), 3, false)?;
+    finite(
+        "velocity",
+        f.velocities.iter().flatten().flatten(),
+        3,
+        false,
+    )?;
     finite("density", f.densities.iter().flatten(), 1, false)?;
     finite("pressure", f.pressures.iter().flatten(), 1, false)
 }

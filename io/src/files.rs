@@ -187,6 +187,34 @@ fn probe_folder(dest: &Path) -> Result<(), String> {
     Ok(())
 }
 
+/// [`check_replaceable`] for a JSON file this program writes: an existing one must also hold
+/// a JSON object for which `ours` holds. (Any file that starts with `{` once passed, so a
+/// `--report` naming another program's JSON file overwrote it.) This program writes such
+/// files whole under a scratch name, so one of its own is never cut short.
+pub fn check_json_replaceable(
+    dest: &Path,
+    ours: impl Fn(&serde_json::Map<String, serde_json::Value>) -> bool,
+    kind: &str,
+) -> Result<(), String> {
+    check_replaceable(dest, b"{", kind)?;
+    let Ok(bytes) = std::fs::read(dest) else {
+        return Ok(());
+    };
+    let is_ours = bytes.is_empty()
+        || serde_json::from_slice::<serde_json::Value>(&bytes)
+            .ok()
+            .and_then(|v| v.as_object().map(&ours))
+            .unwrap_or(false);
+    if is_ours {
+        Ok(())
+    } else {
+        Err(format!(
+            "{} exists and is not {kind}: it is not overwritten",
+            dest.display()
+        ))
+    }
+}
+
 /// [`check_replaceable`] for an MCAP recording, which must also not be one a recorder is
 /// writing ([`check_not_being_written`]).
 pub fn check_recording_replaceable(dest: &Path) -> Result<(), String> {
