@@ -80,7 +80,7 @@ pub fn info(path: &Path, json: bool) -> Result<()> {
             } else if sph_io::files::check_not_being_written(path).is_err() {
                 "being written by another process (a run under way)"
             } else {
-                "not closed (no summary): run `sph repair`"
+                "not closed, or its summary damaged: run `sph repair`"
             }
         );
         say!("  frames           {}", all.frames);

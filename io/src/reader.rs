@@ -159,9 +159,11 @@ impl Recording {
         None
     }
 
-    /// Whether the file ends with a readable summary and footer.
+    /// Whether the file ends with a readable summary and footer, the summary matching the
+    /// footer's CRC (a damaged chunk index read as complete, though readers that seek by it,
+    /// Foxglove's among them, could not read the file).
     pub fn is_complete(&self) -> bool {
-        matches!(mcap::read::Summary::read(&self.map), Ok(Some(_)))
+        summary_crc_holds(&self.map) && matches!(mcap::read::Summary::read(&self.map), Ok(Some(_)))
     }
 
     /// The frames, in order. After an error the iterator ends.
@@ -635,6 +637,37 @@ pub enum RepairError {
         /// Frames copied before the stop.
         frames: u64,
     },
+}
+
+/// Whether the footer's summary CRC (MCAP: over the summary section up to the footer's own
+/// CRC field; 0 for none) matches the bytes. A file too short for a footer, or without a
+/// summary, passes: the summary's reader decides.
+fn summary_crc_holds(bytes: &[u8]) -> bool {
+    // The footer record: opcode 0x02, length 20, then summary_start, summary_offset_start
+    // and summary_crc; the magic after it.
+    const FOOTER: usize = 1 + 8 + 20;
+    let Some(at) = bytes.len().checked_sub(mcap::MAGIC.len() + FOOTER) else {
+        return true;
+    };
+    let footer = &bytes[at..at + FOOTER];
+    let u64_at = |k: usize| u64::from_le_bytes(footer[k..k + 8].try_into().expect("8 bytes"));
+    if footer[0] != 0x02 || u64_at(1) != 20 {
+        return true;
+    }
+    let (start, crc) = (
+        u64_at(9),
+        u32::from_le_bytes(footer[25..29].try_into().expect("4 bytes")),
+    );
+    if start == 0 || crc == 0 {
+        return true;
+    }
+    let Some(summary) = usize::try_from(start)
+        .ok()
+        .and_then(|s| bytes.get(s..at + 25))
+    else {
+        return false;
+    };
+    crc32fast::hash(summary) == crc
 }
 
 /// Copies every intact frame of the recording at `source`, and its scene, into a new,

@@ -642,3 +642,31 @@ fn statistics_read_back_bit_for_bit() {
     }
     assert_eq!(back.frames.len(), values.len());
 }
+
+/// A damaged summary (a chunk index's offset overwritten, say) makes a recording incomplete,
+/// though its frames still read: readers that seek by the index, Foxglove's among them,
+/// cannot read it, and `sph repair` rewrites it. (It read as complete.)
+#[test]
+fn a_summary_that_fails_its_crc_is_not_complete() {
+    let frames: Vec<Frame> = (0..3).map(frame).collect();
+    let path = temp("summary.mcap");
+    write(&path, &frames, RecordOptions::default());
+    let bytes = std::fs::read(&path).unwrap();
+    assert!(Recording::from_bytes(bytes.clone()).is_complete());
+    // The footer (29 bytes before the closing magic) holds the summary's start.
+    let footer = bytes.len() - 8 - 29;
+    let start = u64::from_le_bytes(bytes[footer + 9..footer + 17].try_into().unwrap()) as usize;
+    assert!(start > 0 && start < footer, "a summary");
+    // The first chunk index (opcode 0x08): its chunk_start_offset, after two times.
+    let mut at = start;
+    while bytes[at] != 0x08 {
+        at += 9 + u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        assert!(at < footer, "a chunk index");
+    }
+    let mut damaged = bytes.clone();
+    damaged[at + 9 + 16..at + 9 + 24].copy_from_slice(&12345_u64.to_le_bytes());
+    let rec = Recording::from_bytes(damaged);
+    assert!(!rec.is_complete());
+    let back = rec.read_all();
+    assert!(back.frames == frames, "the frames still read");
+}
