@@ -487,7 +487,8 @@ pub fn plot(files: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
             s.label = format!("{stem}-{k}");
         }
     }
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("--out: cannot create {}", out.display()))?;
     let mut fonts = resvg::usvg::fontdb::Database::new();
     fonts.load_system_fonts();
     let (mut written, mut outputs) = (Vec::new(), Vec::new());

@@ -330,8 +330,20 @@ pub fn run(mut opts: RunOptions) -> Result<Outcome> {
     // run is refused.
     let mut made = Vec::new();
     let folders = out.parent().filter(|d| !d.as_os_str().is_empty());
-    for dir in folders.into_iter().chain(settings.ply.as_deref()) {
-        made.extend(create_folder(dir)?);
+    let named = folders
+        .map(|d| ("--out", d))
+        .into_iter()
+        .chain(settings.ply.as_deref().map(|d| ("--ply", d)));
+    for (flag, dir) in named {
+        match create_folder(dir) {
+            Ok(new) => made.extend(new),
+            Err(e) => {
+                for dir in made.iter().rev() {
+                    std::fs::remove_dir(dir).ok();
+                }
+                return Err(e.context(flag));
+            }
+        }
     }
     if let Err(e) = check_outputs(&opts, &settings, &out) {
         for dir in made.iter().rev() {

@@ -344,10 +344,12 @@ impl Scene {
             .name
             .clone()
             .unwrap_or_else(|| default_name.to_string());
-        if name.is_empty() || name.contains(['/', '\\']) {
+        // It names the output files (`<name>.mcap`, `<name>.ckpt`): `.` and `..` named
+        // folders, and a NUL no file at all.
+        if name.is_empty() || name.contains(['/', '\\', '\0']) || name == "." || name == ".." {
             return Err(SceneError::new(
                 "name",
-                "must be non-empty, without slashes",
+                "must be a file name: non-empty, without slashes or NUL, not `.` or `..`",
             ));
         }
         let solver = match s.solver.as_str() {

@@ -228,6 +228,12 @@ fn bad_scene_files_name_the_key_and_line() {
         ),
         ("syntax", "[domain]", &["[domain"], Some(6)),
         (
+            "a name that is not a file name (`.` made the checkpoint a folder)",
+            "[simulation]",
+            &["name = \".\"\n[simulation]"],
+            Some(2),
+        ),
+        (
             "negative radius",
             "particle_radius = 0.05",
             &["particle_radius = -0.05"],
