@@ -813,12 +813,18 @@ fn resume_recording(
     }
     let source = Recording::open(out)
         .with_context(|| format!("cannot continue the recording {}", out.display()))?;
-    if source.scene().is_none_or(|s| s.config != meta.config) {
-        bail!(
+    match source.scene() {
+        None => bail!(
+            "{} holds no readable scene record (damaged or cut short before it): it is left \
+             as it is",
+            out.display()
+        ),
+        Some(s) if s.config != meta.config => bail!(
             "{} is not the recording of the checkpoint's run (its scene differs): it is left \
              as it is",
             out.display()
-        );
+        ),
+        Some(_) => {}
     }
     let mut recorder = Recorder::create(partial, meta, options)?;
     let mut copied = 0;

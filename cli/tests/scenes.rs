@@ -956,6 +956,23 @@ fn ctrl_c_writes_a_checkpoint_that_resumes() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
     let partial = frames(&out);
     assert!(partial.len() >= 20 && partial.len() < 91);
+    // Onto a recording cut short before its scene record, the resume says so (it said the
+    // scene differed) and leaves both files as they were.
+    let whole = std::fs::read(&out).unwrap();
+    std::fs::write(&out, &whole[..1000]).unwrap();
+    let ckpt = std::fs::read(out.with_extension("ckpt")).unwrap();
+    let o = sph()
+        .args(["run", "--resume"])
+        .arg(out.with_extension("ckpt"))
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("no readable scene record"), "{err}");
+    assert_eq!(std::fs::read(&out).unwrap(), &whole[..1000]);
+    assert_eq!(std::fs::read(out.with_extension("ckpt")).unwrap(), ckpt);
+    std::fs::write(&out, &whole).unwrap();
     let report = temp("interrupted.json");
     let o = sph()
         .args(["run", "--resume"])
