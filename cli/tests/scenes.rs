@@ -139,13 +139,15 @@ fn standard_output_that_cannot_be_written_is_an_error() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("cannot write to standard output"), "{err}");
-    let mut child = sph()
+    // A pipe whose reader is gone before the command writes: its writes fail as broken.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = sph()
         .args(["scene", "dam-break"])
-        .stdout(std::process::Stdio::piped())
-        .spawn()
+        .stdout(writer)
+        .output()
         .unwrap();
-    drop(child.stdout.take());
-    assert!(child.wait().unwrap().success());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
 #[test]

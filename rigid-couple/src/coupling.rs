@@ -241,13 +241,19 @@ impl Coupling {
                 })?,
             );
         }
-        let mass = body.mass();
+        // The mass Rapier gives the body at its next step, its `additional_mass` included
+        // (which `mass()` holds only from then on), computed on a copy.
+        let mass = {
+            let mut probe = body.clone();
+            probe.recompute_mass_properties_from_colliders(&self.physics.colliders);
+            probe.mass()
+        };
         if body.is_dynamic() && !(mass.is_finite() && mass > 0.0) {
             return Err(CouplingError::Body {
                 name,
                 reason: format!(
                     "a dynamic body's mass must be positive and finite, got {mass} kg (its \
-                     colliders' volume times density)"
+                     colliders' volume times density, and its additional mass)"
                 ),
             });
         }

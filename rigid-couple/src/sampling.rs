@@ -53,7 +53,10 @@ pub fn sample_shape(shape: &dyn Shape, sampling: &Sampling) -> Result<Vec<Vector
         )));
     }
     check_dimensions(shape)?;
-    let planned = planned_samples(shape, s);
+    // A size near `f32::MAX` can make the count not a number (∞ − ∞): more than any.
+    let planned = Some(planned_samples(shape, s))
+        .filter(|p| !p.is_nan())
+        .unwrap_or(f64::INFINITY);
     if planned > sph_core::MAX_PARTICLES as f64 {
         return Err(CouplingError::Sampling(format!(
             "the shape would take some {planned:.3e} samples at spacing {s}, more than the {} \
@@ -196,10 +199,11 @@ fn check_dimensions(shape: &dyn Shape) -> Result<(), CouplingError> {
 /// inset only removes some), counted without placing them, in floating point so that a
 /// shape far too large for its spacing gives a count rather than an overflow.
 fn planned_samples(shape: &dyn Shape, s: f32) -> f64 {
-    let s = s as f64;
-    let n = |length: f32| (length as f64 / s).ceil().max(0.0);
-    // A ring's points, and a disc's (its centre and rings).
-    let ring = |rho: f32| (std::f64::consts::TAU * rho as f64 / s).ceil().max(3.0);
+    // Intervals over a length, as `intervals` counts them (in `f32`).
+    let n = |length: f32| ((length / s).ceil() as f64).max(0.0);
+    // A ring's points as `ring` counts them, one more for the rounding of its radius, and a
+    // disc's (its centre and rings).
+    let ring = |rho: f32| ((TAU * rho / s).ceil() as f64).max(3.0) + 1.0;
     let disc = |rho: f32| 1.0 + n(rho) * ring(rho);
     match shape.shape_type() {
         ShapeType::Ball => {
@@ -264,7 +268,7 @@ fn planned_samples(shape: &dyn Shape, s: f32) -> f64 {
             .expect("compound")
             .shapes()
             .iter()
-            .map(|(_, part)| planned_samples(part.as_ref(), s as f32))
+            .map(|(_, part)| planned_samples(part.as_ref(), s))
             .sum(),
         _ => 0.0,
     }
@@ -819,6 +823,20 @@ mod tests {
                 );
             }
         }
+        // Without an inset, at a radius whose rings `f32`'s rounding of 2π lengthens by a
+        // point (the bound once counted them in `f64`: 123,384 planned for 125,402 placed).
+        let sampling = Sampling {
+            spacing: 0.04,
+            inset: 0.0,
+        };
+        for shape in [
+            SharedShape::cylinder(50.0, 0.311_943_68),
+            SharedShape::capsule_y(50.0, 0.311_943_68),
+        ] {
+            let placed = sample_shape(shape.as_ref(), &sampling).unwrap().len() as f64;
+            let planned = planned_samples(shape.as_ref(), 0.04);
+            assert!(planned >= placed, "{planned} planned for {placed} placed");
+        }
     }
 
     /// Shapes with a NaN, infinite, negative or all-zero size are refused, naming the
@@ -849,6 +867,8 @@ mod tests {
         refused(SharedShape::cone(-1.0, 0.2), "cone half height -1");
         refused(SharedShape::ball(1.0e4), "more than");
         refused(SharedShape::cuboid(1.0e4, 1.0e4, 1.0e4), "more than");
+        // Twice its half extent overflows: the count was ∞ − ∞, which passed the bound.
+        refused(SharedShape::cuboid(2.0e38, 0.1, 0.1), "more than");
         let sheet = sample_shape(SharedShape::cuboid(0.2, 0.0, 0.2).as_ref(), &sampling).unwrap();
         assert!(sheet.len() > 50, "{}", sheet.len());
     }

@@ -455,7 +455,18 @@ impl BoundaryState {
                         format!("{} is not a layer (0 static, 1 movable)", body.layer),
                     ));
                 }
-                if body.layer != k || body.range.is_empty() {
+                if body.layer != k {
+                    continue;
+                }
+                // A removed body's range is `0..0`; no other empty one is written, and a
+                // reversed or out-of-layer one panicked when sliced.
+                if body.range.is_empty() {
+                    if body.range != (0..0) {
+                        return Err(ConfigError::new(
+                            format!("boundary.bodies[{b}].range"),
+                            format!("{:?} is empty but not a removed body's 0..0", body.range),
+                        ));
+                    }
                     continue;
                 }
                 if body.range.start != end || body.range.end > layer.positions.len() {

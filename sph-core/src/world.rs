@@ -1754,7 +1754,7 @@ mod tests {
         World::from_state(good.clone()).expect("restores");
         let c_start = good.boundary.bodies[c.index()].range.start;
         type Edit = fn(&mut WorldState, usize);
-        let edits: [(Edit, &str); 7] = [
+        let edits: [(Edit, &str); 9] = [
             (
                 |s, c| s.boundary.bodies[c].range.start -= 1,
                 "boundary.bodies[3].range",
@@ -1780,6 +1780,15 @@ mod tests {
                 "boundary.layers[0].volumes",
             ),
             (|s, k| s.pressures[k] = f32::NAN, "pressures"),
+            // A removed body's range reversed, or past its layer (both panicked when sliced).
+            (
+                |s, _| s.boundary.bodies[2].range = 9..4,
+                "boundary.bodies[2].range",
+            ),
+            (
+                |s, _| s.boundary.bodies[2].range = 900..900,
+                "boundary.bodies[2].range",
+            ),
         ];
         for (edit, field) in edits {
             let mut state = good.clone();

@@ -701,4 +701,15 @@ fn degenerate_bodies_are_refused() {
         assert!(coupling.bodies().is_empty());
         assert_eq!(fluid.boundary().len(), boundary);
     }
+    // A mass given as Rapier's `additional_mass` counts, though Rapier adds it to `mass()`
+    // only at its next step (the check once refused such a body as massless).
+    let (handle, _) = coupling.physics_mut().insert(
+        RigidBodyBuilder::dynamic()
+            .translation(Vector::new(0.4, 0.3, 0.2))
+            .additional_mass(5.0),
+        ColliderBuilder::ball(0.05).density(0.0),
+    );
+    coupling
+        .add_body(&mut fluid, "weighted", handle)
+        .expect("a body of 5 kg");
 }
