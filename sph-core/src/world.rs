@@ -1782,7 +1782,7 @@ mod tests {
             (|s, k| s.pressures[k] = f32::NAN, "pressures"),
             // A removed body's range reversed, or past its layer (both panicked when sliced).
             (
-                |s, _| s.boundary.bodies[2].range = 9..4,
+                |s, _| s.boundary.bodies[2].range = std::ops::Range { start: 9, end: 4 },
                 "boundary.bodies[2].range",
             ),
             (
