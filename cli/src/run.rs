@@ -107,13 +107,20 @@ fn overridden(opts: &RunOptions) -> Vec<(&'static str, &'static str)> {
     .collect()
 }
 
-/// [`located`], unless the error is in a key a flag set: then it names the flag.
+/// [`located`], unless the error is in a key a flag set: then it names the flag. A key a
+/// flag set that the reason mentions is named as the flag too (`--fps 7` with a scene's
+/// duration shorter than a frame was named `simulation.fps = 7`).
 fn located_or_flag(
     origin: &str,
     text: Option<&str>,
     flags: &[(&str, &str)],
-    e: SceneError,
+    mut e: SceneError,
 ) -> anyhow::Error {
+    for (key, flag) in flags {
+        if e.key != *key {
+            e.reason = e.reason.replace(key, flag);
+        }
+    }
     match flags.iter().find(|(key, _)| e.key == *key) {
         Some((_, flag)) => anyhow!("`{flag}`: {}", e.reason),
         None => located(origin, text, e),

@@ -608,6 +608,22 @@ fn a_bad_flag_is_named_not_the_scene_file() {
     ] {
         refused_flag(&file, flag, value, &out);
     }
+    // A flag that makes another key wrong is named where the error mentions it: the scene's
+    // 0.2 s are shorter than a frame at 4 frames a second.
+    let o = sph()
+        .arg("run")
+        .arg(&file)
+        .args(["--fps", "4", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("simulation.duration") && err.contains("at --fps = 4"),
+        "{err}"
+    );
+    assert!(!out.exists());
 }
 
 /// Checks that the command behind `o` was refused, status 2, for want of memory, naming `flag`.
