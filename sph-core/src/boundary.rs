@@ -259,6 +259,9 @@ impl Boundary {
 
     /// Whether body `id` may move (and so has its reaction forces gathered); for a removed
     /// body, whether it could.
+    ///
+    /// # Panics
+    /// If this boundary's world never handed out `id` ([`BodyId`]).
     pub fn is_movable(&self, id: BodyId) -> bool {
         self.bodies[id.0].layer == Self::MOVING
     }
@@ -280,16 +283,25 @@ impl Boundary {
 
     /// Body `id`'s particle positions (m): for a movable body in the order they were given,
     /// for a static one in the Z-order of its own grid.
+    ///
+    /// # Panics
+    /// If this boundary's world never handed out `id` ([`BodyId`]).
     pub fn body_positions(&self, id: BodyId) -> &[Vector3<f32>] {
         self.part(id, |l| &l.positions)
     }
 
     /// Body `id`'s particle velocities (m/s); empty for a static body (at rest).
+    ///
+    /// # Panics
+    /// If this boundary's world never handed out `id` ([`BodyId`]).
     pub fn body_velocities(&self, id: BodyId) -> &[Vector3<f32>] {
         self.part(id, |l| &l.velocities)
     }
 
     /// Body `id`'s particle volumes (m³).
+    ///
+    /// # Panics
+    /// If this boundary's world never handed out `id` ([`BodyId`]).
     pub fn body_volumes(&self, id: BodyId) -> &[f32] {
         self.part(id, |l| &l.volumes)
     }
@@ -297,6 +309,9 @@ impl Boundary {
     /// The force (N) the fluid exerted on each of body `id`'s particles in the last step:
     /// pressure and viscous reaction, the exact opposite of what the particle did to the
     /// fluid. Gathered for movable bodies only; empty for static ones.
+    ///
+    /// # Panics
+    /// If this boundary's world never handed out `id` ([`BodyId`]).
     pub fn body_forces(&self, id: BodyId) -> &[Vector3<f32>] {
         self.part(id, |l| &l.forces)
     }
@@ -306,7 +321,7 @@ impl Boundary {
     /// rebuilt before the next step.
     ///
     /// # Panics
-    /// If the body is not movable.
+    /// If the body is not movable, or this boundary's world never handed out `id`.
     pub fn body_motion_mut(&mut self, id: BodyId) -> (&mut [Vector3<f32>], &mut [Vector3<f32>]) {
         let body = &self.bodies[id.0];
         assert!(body.layer == Self::MOVING, "body {} is static", id.0);

@@ -716,7 +716,7 @@ impl World {
     /// or [`World::refresh_boundary`], whichever comes first.
     ///
     /// # Panics
-    /// If the body is static.
+    /// If the body is static, or this world never handed out `id` ([`BodyId`]).
     pub fn body_motion_mut(&mut self, id: BodyId) -> (&mut [Vector3<f32>], &mut [Vector3<f32>]) {
         self.boundary.body_motion_mut(id)
     }
