@@ -315,15 +315,33 @@ fn a_fast_falling_body_does_not_let_fluid_through() {
         .expect("coupled");
     coupling.add_domain_walls(&fluid);
     let mut worst = 0.0f32;
-    let mut fastest = 0.0f32;
+    // The ball's speed and height when its surface first comes within a support radius of
+    // the water's (0.2 m), before the fluid can feel it.
+    let mut entry: Option<(f32, f32)> = None;
+    let reach = 0.2 + 0.07 + fluid.config().support();
     while fluid.time() < 0.3 - 1e-9 {
-        let info = coupling.step(&mut fluid).expect("stable");
-        fastest = fastest.max(info.v_max);
+        coupling.step(&mut fluid).expect("stable");
+        let body = &coupling.physics().bodies[handle];
+        let y = body.translation().y;
+        if entry.is_none() && y <= reach {
+            entry = Some((-body.linvel().y, y));
+        }
         worst = worst.max(deepest_past_layer(&fluid, &coupling, 0));
     }
     let y = coupling.physics().bodies[handle].translation().y;
-    println!("ball at {y:.3} m after hitting at up to {fastest:.2} m/s; deepest {worst:.4} m");
-    assert!(fastest > 5.0);
+    let (speed, at) = entry.expect("the ball reached the water");
+    // Free fall from 0.6 m at 5 m/s: v² = 5² + 2g(0.6 − y), about 5.5 m/s (a fall from
+    // 1.5 m), to Rapier's step error. (The test once checked the largest speed of the step,
+    // which includes the ball's own and so held from the start.)
+    let free_fall = (25.0 + 2.0 * 9.81 * (0.6 - at)).sqrt();
+    println!(
+        "ball at {y:.3} m after entering at {speed:.3} m/s (free fall {free_fall:.3}); \
+         deepest {worst:.4} m"
+    );
+    assert!(
+        (speed - free_fall).abs() < 0.01 * free_fall,
+        "entered at {speed} m/s, free fall gives {free_fall}"
+    );
     assert!(y < 0.2 - 0.07, "the ball did not go under: y = {y}");
     assert!(
         worst == 0.0,
