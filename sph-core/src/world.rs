@@ -2025,7 +2025,10 @@ mod tests {
                 rho[i]
             );
 
-            let visc = p.viscosity();
+            // Written out, not taken from the solver: `2αhc` (Monaghan's `Π_ij` with the
+            // kernel's `h`) and the Newtonian pair's `4(d + 2)ν = 20ν`.
+            let visc = 2.0 * w.config().viscosity * p.h * p.speed_of_sound;
+            let nu_pair = 20.0 * nu;
             let mut a = p.gravity.cast::<f64>();
             for j in (0..n).filter(|&j| j != i) {
                 let xij = x[i] - x[j];
@@ -2035,7 +2038,7 @@ mod tests {
                 if vx < 0.0 {
                     s += -(visc / (rho[i] + rho[j])) * vx / (r * r + p.viscosity_softening());
                 }
-                s += -(p.newtonian() / (rho[i] + rho[j])) * vx / (r * r + p.viscosity_softening());
+                s += -(nu_pair / (rho[i] + rho[j])) * vx / (r * r + p.viscosity_softening());
                 a -= (k.grad(&xij, r) * (p.mass * s)).cast::<f64>();
             }
             // Akinci 2012, eqs. 10–12, and the Newtonian boundary term with `Ψ_b` for `m_j`,
