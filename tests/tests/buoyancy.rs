@@ -191,6 +191,11 @@ fn a_denser_box_sinks_to_the_floor() {
         body.linvel().length()
     );
     // Down from just below the surface to the floor, on a squeezed film of at most one
-    // particle layer (2r) that drains slowly, as a real squeeze film does.
-    assert!(bottom < 4.0 * R, "bottom at {bottom} m");
+    // particle layer (2r) that drains slowly, as a real squeeze film does; not into the floor
+    // (solids in contact keep a particle diameter between their layers: measured 2r), and at
+    // rest there, against the 1.1 m/s it would reach sinking the pool's 0.2 m without drag
+    // (at g(1 − ρ0/ρ_b) = 3.3 m/s²).
+    assert!(bottom > R && bottom < 4.0 * R, "bottom at {bottom} m");
+    let speed = body.linvel().length();
+    assert!(speed < 0.01, "still moving at {speed} m/s");
 }
