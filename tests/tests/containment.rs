@@ -27,22 +27,31 @@ fn dam_break(solver: Solver) {
     let n = positions.len();
     let mut world = World::with_fluid(config, positions, velocities).expect("valid");
     let wall_gap = sph_core::rest_distance(world.kernel(), 2.0 * r) - r;
-    let mut peak_speed = 0.0_f32;
+    // The closest any particle came to a wall layer, and how far the surge reached.
+    let (mut closest, mut reach_x, mut reach_y) = (f32::MAX, 0.0_f32, 0.0_f32);
     while world.time() < 1.0 - 1e-9 {
-        let steps = world.advance_frame().expect("no particle leaves the tank");
-        peak_speed = steps.iter().map(|s| s.v_max).fold(peak_speed, f32::max);
+        world.advance_frame().expect("no particle leaves the tank");
         assert_eq!(world.positions().len(), n);
         for x in world.positions() {
             for a in 0..3 {
-                assert!(
-                    x[a] >= domain.min[a] - wall_gap && x[a] <= domain.max[a] + wall_gap,
-                    "particle through a wall at {x:?}, t = {}",
-                    world.time()
-                );
+                let lo = x[a] - (domain.min[a] - wall_gap);
+                let hi = domain.max[a] + wall_gap - x[a];
+                closest = closest.min(lo).min(hi);
             }
+            reach_x = reach_x.max(x.x);
+            reach_y = reach_y.max(x.y);
         }
     }
-    assert!(peak_speed > 6.0, "the column was fast: {peak_speed} m/s");
+    println!("closest to a wall layer {closest:.5} m, surge to x = {reach_x:.3}, y = {reach_y:.3}");
+    // The column hits the far wall (0.6 m) and runs up it past its own height (0.5 m)...
+    assert!(
+        reach_x > 0.55 && reach_y > 0.5,
+        "the surge: x {reach_x}, y {reach_y}"
+    );
+    // ...and no particle comes within a radius of a wall layer's centres (measured: 1.5r
+    // with either solver, against a rest distance of 2.2r), which the step's own check, a
+    // particle past the layer, would let through.
+    assert!(closest > r, "a particle {closest} m from a wall layer");
 }
 
 /// A lone particle dropped onto a table standing out of a pool at rest, with DFSPH: its
