@@ -254,10 +254,10 @@ impl<'a> FluidState<'a> {
                 ));
             }
         }
-        // The bounds a world's configuration holds `h` to (`sph_core::Config::validate`).
+        // The bounds a world's configuration holds `h` to.
         let (h, r) = (self.kernel.support_radius(), self.particle_radius);
         let (lo, hi) = (MIN_SUPPORT * r, MAX_SUPPORT * r);
-        if !(h >= lo * (1.0 - 1e-6) && h <= hi * (1.0 + 1e-6)) {
+        if !sph_core::support_in_bounds(h, r) {
             return Err(FluidStateError::new(
                 "kernel",
                 format!(

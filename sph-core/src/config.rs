@@ -15,6 +15,13 @@ pub const MIN_SUPPORT: f32 = 3.5;
 /// minutes.
 pub const MAX_SUPPORT: f32 = 10.0;
 
+/// Whether the support radius `h` lies within [`MIN_SUPPORT`] to [`MAX_SUPPORT`] particle
+/// radii `r`, with a relative slack of 10⁻⁶ for the rounding of a bound given as a multiple
+/// of `r` (0.125 is 10 × 0.0125, though not in `f32`). False for a NaN.
+pub fn support_in_bounds(h: f32, r: f32) -> bool {
+    h >= MIN_SUPPORT * r * (1.0 - 1e-6) && h <= MAX_SUPPORT * r * (1.0 + 1e-6)
+}
+
 /// The largest artificial viscosity `α`, `α_b` (**\[choice\]**): the term's viscosity is
 /// about `α·h·c/10` (`crate::wcsph`'s factors), so at 10³ the Reynolds number of a flow at the
 /// speed of sound over one support radius is 10⁻², far past any fluid the term stands for
@@ -304,13 +311,11 @@ impl Config {
         positive("particle_radius", self.particle_radius)?;
         if let Some(h) = self.support_radius {
             positive("support_radius", h)?;
-            // Relative slack for the rounding of a bound given as a multiple of `r`: 0.125 is
-            // 10 × 0.0125, though not in `f32`.
             let (lo, hi) = (
                 MIN_SUPPORT * self.particle_radius,
                 MAX_SUPPORT * self.particle_radius,
             );
-            if h < lo * (1.0 - 1e-6) || h > hi * (1.0 + 1e-6) {
+            if !support_in_bounds(h, self.particle_radius) {
                 return Err(ConfigError::new(
                     "support_radius",
                     format!(

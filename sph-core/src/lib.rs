@@ -25,7 +25,10 @@ pub mod wcsph;
 mod world;
 
 pub use boundary::{BodyId, Boundary, Layer, box_surface_count, rest_distance, sample_box_surface};
-pub use config::{Aabb, Config, Dfsph, MAX_ARTIFICIAL_VISCOSITY, MAX_SUPPORT, MIN_SUPPORT, Solver};
+pub use config::{
+    Aabb, Config, Dfsph, MAX_ARTIFICIAL_VISCOSITY, MAX_SUPPORT, MIN_SUPPORT, Solver,
+    support_in_bounds,
+};
 pub use error::{ConfigError, StepError};
 pub use grid::{CellBlock, Grid};
 pub use kernel::CubicSpline;
