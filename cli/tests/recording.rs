@@ -747,7 +747,19 @@ fn offline_diffuse_rerun_rewrites_only_the_diffuse_channel() {
         Recording::open(out).unwrap().read_all()
     };
     let a = rerun(&temp("offline-a.mcap"));
+    // A scratch file that a re-run killed by SIGKILL left beside its output goes with the
+    // next re-run there.
+    let mut child = std::process::Command::new("true").spawn().unwrap();
+    let dead = child.id();
+    child.wait().unwrap();
+    let stale = temp(&format!("offline-b.mcap.{dead}.tmp"));
+    std::fs::write(&stale, b"\x89MCAP0\r\ncut short").unwrap();
     let b = rerun(&temp("offline-b.mcap"));
+    assert!(
+        !stale.exists() || Path::new(&format!("/proc/{dead}")).exists(),
+        "{} is left",
+        stale.display()
+    );
     assert!(a.complete && a.error.is_none());
     assert_eq!(a.frames.len(), original.frames.len());
     for (new, old) in a.frames.iter().zip(&original.frames) {

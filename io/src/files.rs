@@ -6,8 +6,11 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 /// A path beside `dest` that no file holds: `dest` with `.<process id>.tmp`, and a counter
-/// after it if that is taken (never an input of the command, which exists).
+/// after it if that is taken (never an input of the command, which exists). Scratch files
+/// beside `dest` that a process left when it was killed outright (SIGKILL, a power cut: no
+/// chance to remove its own) are removed first ([`remove_stale_scratch`]).
 pub fn scratch_path(dest: &Path) -> PathBuf {
+    remove_stale_scratch(dest);
     let pid = std::process::id();
     let mut path = beside(dest, &format!(".{pid}.tmp"));
     let mut k = 1;
@@ -16,6 +19,65 @@ pub fn scratch_path(dest: &Path) -> PathBuf {
         k += 1;
     }
     path
+}
+
+/// Removes the scratch files beside `dest` ([`scratch_path`]'s names, `.<pid>.tmp` and
+/// `.<pid>.tmp.<k>`) whose process no longer runs and that no process holds locked (a
+/// [`crate::Recorder`] locks the file it writes). Only where a process's liveness can be
+/// read (`/proc` on Linux); elsewhere nothing is removed. Errors are ignored: a file that
+/// cannot be removed stays as it was.
+pub fn remove_stale_scratch(dest: &Path) {
+    #[cfg(target_os = "linux")]
+    {
+        let dir = match dest.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for entry in entries.flatten() {
+            let name = entry.file_name();
+            let Some((pid, k)) = name.to_str().and_then(scratch_pid) else {
+                continue;
+            };
+            let path = entry.path();
+            // The name must be exactly one `scratch_path(dest)` gives for that process.
+            let suffix = match k {
+                Some(k) => format!(".{pid}.tmp.{k}"),
+                None => format!(".{pid}.tmp"),
+            };
+            let matches = beside(dest, &suffix).file_name() == Some(name.as_os_str());
+            if !matches
+                || pid == std::process::id()
+                || Path::new("/proc").join(pid.to_string()).exists()
+                || !entry.file_type().is_ok_and(|t| t.is_file())
+            {
+                continue;
+            }
+            let unlocked = std::fs::File::open(&path).is_ok_and(|f| f.try_lock().is_ok());
+            if unlocked {
+                std::fs::remove_file(&path).ok();
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = dest;
+}
+
+/// The process id and counter in a scratch file's name, `….<pid>.tmp` or `….<pid>.tmp.<k>`.
+#[cfg(target_os = "linux")]
+fn scratch_pid(name: &str) -> Option<(u32, Option<&str>)> {
+    let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+    let (stem, k) = match name.rsplit_once(".tmp.") {
+        Some((stem, k)) if digits(k) => (stem, Some(k)),
+        _ => (name.strip_suffix(".tmp")?, None),
+    };
+    let (_, pid) = stem.rsplit_once('.')?;
+    if !digits(pid) {
+        return None;
+    }
+    Some((pid.parse().ok()?, k))
 }
 
 /// Writes `bytes` to `dest` under a scratch name beside it ([`scratch_path`]) and renames
@@ -289,6 +351,30 @@ mod tests {
         std::fs::write(&tmp, b"").unwrap();
         let next = scratch_path(&rec);
         assert!(next != tmp && !next.exists());
+        // A killed process's scratch files are removed, not a live one's nor a locked one's
+        // nor other files.
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let dead = child.id();
+        child.wait().unwrap();
+        let left = [".tmp", ".tmp.3"].map(|s| beside(&rec, &format!(".{dead}{s}")));
+        let (locked, foreign) = (
+            beside(&rec, &format!(".{}.tmp", dead + 1_000_000)),
+            beside(&rec, &format!(".{dead}x.tmp")),
+        );
+        let odd = dir.join(format!("a.tmp.mcap.{dead}.tmp"));
+        for p in left.iter().chain([&locked, &foreign, &odd]) {
+            std::fs::write(p, b"").unwrap();
+        }
+        let lock = std::fs::File::open(&locked).unwrap();
+        lock.lock().unwrap();
+        if !std::path::Path::new(&format!("/proc/{dead}")).exists() {
+            scratch_path(&rec);
+            assert!(left.iter().all(|p| !p.exists()), "{left:?}");
+            assert!(tmp.exists() && locked.exists() && foreign.exists() && odd.exists());
+            scratch_path(&dir.join("a.tmp.mcap"));
+            assert!(!odd.exists());
+        }
+        drop(lock);
         assert!(same_file(&rec, &dir.join(".").join("r.mcap")));
         assert!(!same_file(&rec, &scene));
         // Not yet written, spelled through `..`; and a hard link.
