@@ -690,6 +690,17 @@ impl Body {
                                 "is not finite",
                             ));
                         }
+                        // The hull is built in single precision from volumes, cubes of the
+                        // coordinates, which overflow beyond about 7·10¹² m.
+                        if let Some(i) = p.iter().position(|q| q.iter().any(|x| x.abs() > 1e12)) {
+                            return Err(SceneError::new(
+                                format!("{key}.points[{i}]"),
+                                format!(
+                                    "{:?} is out of range: a coordinate must lie within ±10¹² m",
+                                    p[i]
+                                ),
+                            ));
+                        }
                     }
                     _ => {
                         return Err(SceneError::new(

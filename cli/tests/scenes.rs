@@ -459,6 +459,17 @@ fn bad_scene_files_name_the_key_and_line() {
         );
     let err = refused("dense", &text);
     assert!(err.contains("`simulation.rest_density`"), "{err}");
+    // Convex points out of range are named so, not as spanning no volume.
+    let text = GOOD.replacen(
+        "shape = \"sphere\"\nradius = 0.1",
+        "shape = \"convex\"\npoints = [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 1e30]]",
+        1,
+    );
+    let err = refused("huge convex", &text);
+    assert!(
+        err.contains("`body[0].points[3]`") && err.contains("out of range") && err.contains(":17:"),
+        "{err}"
+    );
     // The good file itself runs.
     let file = dir.join("good.toml");
     std::fs::write(&file, GOOD).unwrap();
