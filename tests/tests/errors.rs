@@ -265,16 +265,51 @@ fn an_unstable_step_is_an_error_with_step_time_and_particle() {
     let mut config = base();
     config.dt_min = 0.01;
     config.dt_max = 0.01;
+    let domain = config.domain;
     let mut world = World::new(config).unwrap();
+    let (mut completed, mut start) = (0, 0.0);
     let err = (0..200)
-        .find_map(|_| world.step().err())
+        .find_map(|_| {
+            start = world.time();
+            let e = world.step().err();
+            completed += e.is_none() as u64;
+            e
+        })
         .expect("a step 100× too large fails");
+    // The error names the failing step by the steps completed before it and its start time,
+    // and its particle by what is wrong with it.
     match &err {
-        StepError::NonFinite { step, particle, .. }
-        | StepError::DensityError { step, particle, .. }
-        | StepError::LeftDomain { step, particle, .. } => {
+        StepError::NonFinite {
+            step,
+            time,
+            particle,
+            ..
+        } => {
+            assert!((*step, *time) == (completed, start), "{err}");
             assert!(*particle < world.positions().len());
-            assert!(*step < 200);
+        }
+        StepError::DensityError {
+            step,
+            time,
+            particle,
+            error_percent,
+            bound_percent,
+            ..
+        } => {
+            assert!((*step, *time) == (completed, start), "{err}");
+            assert!(*particle < world.positions().len() && error_percent > bound_percent);
+        }
+        StepError::LeftDomain {
+            step,
+            time,
+            particle,
+            position,
+        } => {
+            assert!((*step, *time) == (completed, start), "{err}");
+            assert!(*particle < world.positions().len());
+            let inside =
+                (0..3).all(|a| position[a] >= domain.min[a] && position[a] <= domain.max[a]);
+            assert!(!inside, "{err}");
         }
         StepError::NonFiniteInput { .. } => panic!("nothing was written between steps: {err}"),
     }
