@@ -277,11 +277,51 @@ pub fn check_json_replaceable(
     }
 }
 
-/// [`check_replaceable`] for an MCAP recording, which must also not be one a recorder is
-/// writing ([`check_not_being_written`]).
+/// [`check_replaceable`] for an MCAP recording, which must also be this program's (its
+/// header names `sph-io` as its library; a file cut short before its header ends counts as
+/// ours) and not be one a recorder is writing ([`check_not_being_written`]). Another
+/// program's MCAP file, which has the same magic, was once overwritten.
 pub fn check_recording_replaceable(dest: &Path) -> Result<(), String> {
     check_replaceable(dest, mcap::MAGIC, "an MCAP recording")?;
+    if let Some(library) = recording_library(dest)
+        && !library.starts_with(LIBRARY)
+    {
+        return Err(format!(
+            "{} is an MCAP recording of another program (its header names `{library}`): it is \
+             not overwritten",
+            dest.display()
+        ));
+    }
     check_not_being_written(dest)
+}
+
+/// The library name a [`crate::Recorder`]'s header starts with.
+pub(crate) const LIBRARY: &str = "sph-io ";
+
+/// The library named by the header record of the MCAP file at `path`, if the file holds a
+/// whole one: after the magic, opcode 0x01, its length, then the profile and the library,
+/// each a 32-bit length and UTF-8 bytes.
+fn recording_library(path: &Path) -> Option<String> {
+    let mut head = Vec::new();
+    std::fs::File::open(path)
+        .ok()?
+        .take(64 * 1024)
+        .read_to_end(&mut head)
+        .ok()?;
+    let rest = head.strip_prefix(mcap::MAGIC)?;
+    let (&opcode, rest) = rest.split_first()?;
+    let len = u64::from_le_bytes(rest.get(..8)?.try_into().ok()?);
+    let record = rest.get(8..8 + usize::try_from(len).ok()?)?;
+    if opcode != 0x01 {
+        return None;
+    }
+    let string = |at: usize| -> Option<(&[u8], usize)> {
+        let n = u32::from_le_bytes(record.get(at..at + 4)?.try_into().ok()?) as usize;
+        Some((record.get(at + 4..at + 4 + n)?, at + 4 + n))
+    };
+    let (_, after_profile) = string(0)?;
+    let (library, _) = string(after_profile)?;
+    Some(String::from_utf8_lossy(library).into_owned())
 }
 
 /// Refuses a file that a [`crate::Recorder`] is writing (it holds an advisory lock on it until
@@ -337,6 +377,28 @@ mod tests {
                 .unwrap_err()
                 .contains("does not exist")
         );
+        // Another program's MCAP file is not overwritten; one this program wrote, or one cut
+        // short in its header, is.
+        let write = |path: &Path, library: &str| {
+            let file = std::fs::File::create(path).unwrap();
+            let mut w = mcap::WriteOptions::new()
+                .library(library)
+                .create(std::io::BufWriter::new(file))
+                .unwrap();
+            w.finish().unwrap();
+        };
+        let (foreign, own) = (dir.join("foreign.mcap"), dir.join("own.mcap"));
+        write(&foreign, "rosbag2");
+        write(&own, &format!("{LIBRARY}0.0.1"));
+        let e = check_recording_replaceable(&foreign).unwrap_err();
+        assert!(
+            e.contains("another program") && e.contains("`rosbag2`"),
+            "{e}"
+        );
+        assert!(check_recording_replaceable(&own).is_ok());
+        let cut = std::fs::read(&own).unwrap();
+        std::fs::write(&foreign, &cut[..cut.len().min(20)]).unwrap();
+        assert!(check_recording_replaceable(&foreign).is_ok());
         let tmp = scratch_path(&rec);
         assert!(!tmp.exists() && tmp.parent() == rec.parent());
         // The longest name a file may have still has a scratch file beside it.

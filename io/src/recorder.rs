@@ -186,7 +186,11 @@ impl Recorder {
             .compression_level(options.compression_level)
             .compression_threads(0)
             .profile("")
-            .library(format!("sph-io {}", env!("CARGO_PKG_VERSION")))
+            .library(format!(
+                "{}{}",
+                crate::files::LIBRARY,
+                env!("CARGO_PKG_VERSION")
+            ))
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(mcap_err)?;
         let mut schema_of = |schema: Option<foxglove::Schema>| -> Result<u16, RecordError> {
