@@ -388,6 +388,58 @@ fn files_that_are_not_recordings_are_named_so() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("holds no frame"));
 }
 
+/// A length field damaged inside a record (a metadata record's name, a chunk's compression)
+/// is damage named by its record, not a request for up to 4 GiB: the MCAP parser reserved a
+/// string's claimed length before reading it, which aborted where memory is limited.
+#[test]
+fn a_damaged_length_is_named_not_allocated() {
+    let good = temp("lengths.mcap");
+    assert!(tiny_run(&good).status.success());
+    let bytes = std::fs::read(&good).unwrap();
+    // The top-level records: opcode, 8-byte length, body.
+    let mut at = 8;
+    let mut found = Vec::new();
+    while at + 9 <= bytes.len() && found.len() < 2 {
+        let op = bytes[at];
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        // A metadata record's name length opens its body; a chunk's compression follows 28
+        // bytes of times, size and CRC.
+        match op {
+            0x0C if !found.iter().any(|f: &(u8, usize)| f.0 == op) => found.push((op, at + 9)),
+            0x06 if !found.iter().any(|f: &(u8, usize)| f.0 == op) => found.push((op, at + 9 + 28)),
+            _ => {}
+        }
+        at += 9 + len;
+    }
+    assert_eq!(found.len(), 2, "a metadata record and a chunk");
+    for (op, field) in found {
+        let bad = temp(&format!("lengths-{op:02x}.mcap"));
+        let mut b = bytes.clone();
+        b[field..field + 4].copy_from_slice(&0xffff_fff0_u32.to_le_bytes());
+        std::fs::write(&bad, &b).unwrap();
+        let repaired = temp(&format!("lengths-{op:02x}-repaired.mcap"));
+        for cmd in ["info", "repair"] {
+            let o = Command::new("sh")
+                .arg("-c")
+                .arg(format!(
+                    "ulimit -v 1000000 && exec \"$0\" {cmd} \"$1\" {} 2>&1",
+                    if cmd == "repair" { "-o \"$2\"" } else { "" }
+                ))
+                .arg(env!("CARGO_BIN_EXE_sph"))
+                .arg(&bad)
+                .arg(&repaired)
+                .output()
+                .unwrap();
+            let text = String::from_utf8_lossy(&o.stdout);
+            assert_eq!(o.status.code(), Some(2), "{cmd} {op:#04x}: {text}");
+            assert!(
+                text.contains("4294967280") && text.contains("overruns"),
+                "{cmd} {op:#04x}: {text}"
+            );
+        }
+    }
+}
+
 #[test]
 fn bad_input_is_refused_and_writes_nothing() {
     let out = temp("never.mcap");

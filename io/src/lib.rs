@@ -17,6 +17,7 @@ pub mod frame;
 pub mod ply;
 pub mod reader;
 pub mod recorder;
+mod records;
 
 pub use frame::{
     BodyFrame, DiffuseCounts, DiffuseFrame, DiffuseKind, FluidFields, FluidFrame, Frame,

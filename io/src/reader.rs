@@ -8,9 +8,9 @@
 use crate::channels::{self, BODIES, DIFFUSE, FLUID, SCENE_METADATA, STATS, TF};
 use crate::frame::{FRAME_TOPICS, Frame, FrameStats};
 use crate::recorder::{RecordError, RecordOptions, Recorder, SceneMeta};
+use crate::records::Records;
 use foxglove::Decode;
 use foxglove::messages::{PointCloud, SceneUpdate};
-use mcap::read::Options;
 use std::collections::{HashMap, VecDeque};
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -144,10 +144,7 @@ impl Recording {
 
     /// The `scene` metadata record, read from the data section (no summary needed).
     pub fn scene(&self) -> Option<SceneMeta> {
-        let reader =
-            mcap::read::LinearReader::new_with_options(&self.map, Options::IgnoreEndMagic.into())
-                .ok()?;
-        for record in reader {
+        for record in Records::of_file(&self.map).ok()? {
             match record {
                 Ok(mcap::records::Record::Metadata(m)) if m.name == SCENE_METADATA => {
                     return Some(SceneMeta::from_map(&m.metadata));
@@ -163,24 +160,22 @@ impl Recording {
     /// footer's CRC (a damaged chunk index read as complete, though readers that seek by it,
     /// Foxglove's among them, could not read the file).
     pub fn is_complete(&self) -> bool {
-        summary_crc_holds(&self.map) && matches!(mcap::read::Summary::read(&self.map), Ok(Some(_)))
+        summary_crc_holds(&self.map)
+            && summary_fields_fit(&self.map)
+            && matches!(mcap::read::Summary::read(&self.map), Ok(Some(_)))
     }
 
     /// The frames, in order. After an error the iterator ends.
     pub fn frames(&self) -> Frames<'_> {
-        let records =
-            mcap::read::LinearReader::new_with_options(&self.map, Options::IgnoreEndMagic.into());
         Frames {
-            stream: records
-                .map(|records| Messages {
-                    buf: &self.map,
-                    records,
-                    topics: HashMap::new(),
-                    queue: VecDeque::new(),
-                    last_sequence: HashMap::new(),
-                    data_end: false,
-                })
-                .map_err(|e| e.to_string()),
+            stream: Records::of_file(&self.map).map(|records| Messages {
+                buf: &self.map,
+                records,
+                topics: HashMap::new(),
+                queue: VecDeque::new(),
+                last_sequence: HashMap::new(),
+                data_end: false,
+            }),
             pending: None,
             frames: 0,
             last_frame: None,
@@ -234,7 +229,7 @@ struct RawMessage {
 /// tool's, merged in) are passed over; so are `/tf`'s once checked.
 struct Messages<'a> {
     buf: &'a [u8],
-    records: mcap::read::LinearReader<'a>,
+    records: Records<'a>,
     topics: HashMap<u16, String>,
     queue: VecDeque<RawMessage>,
     last_sequence: HashMap<u16, u32>,
@@ -331,7 +326,7 @@ impl Messages<'_> {
         if header.uncompressed_crc != 0 && crc32fast::hash(plain) != header.uncompressed_crc {
             return Err("chunk CRC mismatch".into());
         }
-        for record in mcap::read::LinearReader::sans_magic(plain) {
+        for record in Records::of_section(plain, 0) {
             let record = record.map_err(|e| format!("inside a chunk: {e}"))?;
             self.take_record(record)?;
         }
@@ -351,9 +346,7 @@ impl Messages<'_> {
                     "the file ends before its data-end record: it was cut short".into(),
                 ));
             };
-            let taken = record
-                .map_err(|e| e.to_string())
-                .and_then(|r| self.take_record(r));
+            let taken = record.and_then(|r| self.take_record(r));
             if let Err(e) = taken {
                 return Some(Err(e));
             }
@@ -668,6 +661,25 @@ fn summary_crc_holds(bytes: &[u8]) -> bool {
         return false;
     };
     crc32fast::hash(summary) == crc
+}
+
+/// Whether every record of the summary section (from the footer's `summary_start` to the
+/// footer) has its length fields inside it ([`Records`]), so that the summary's parser never
+/// reserves a damaged length. A file without a footer or a summary passes: the parser decides.
+fn summary_fields_fit(bytes: &[u8]) -> bool {
+    const FOOTER: usize = 1 + 8 + 20;
+    let Some(at) = bytes.len().checked_sub(mcap::MAGIC.len() + FOOTER) else {
+        return true;
+    };
+    let footer = &bytes[at..at + FOOTER];
+    if footer[0] != 0x02 {
+        return true;
+    }
+    let start = u64::from_le_bytes(footer[9..17].try_into().expect("8 bytes"));
+    match usize::try_from(start).ok().filter(|&s| s > 0 && s <= at) {
+        Some(s) => Records::of_section(&bytes[s..at], s).all(|r| r.is_ok()),
+        None => start == 0,
+    }
 }
 
 /// Copies every intact frame of the recording at `source`, and its scene, into a new,
