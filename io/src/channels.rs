@@ -654,7 +654,11 @@ pub fn decode_scene(update: &SceneUpdate) -> Result<DecodedScene, String> {
 
 /// Whether a decoded body is one a reader can rebuild: a finite pose, positive finite sizes,
 /// a mesh whose triangles index its own vertices.
-fn check_body(b: &BodyFrame) -> Result<(), String> {
+/// Whether a recorded body can be rebuilt: a finite pose; for a primitive, sizes that are
+/// finite and not negative, not all zero (as `rigid-couple` samples them: a cuboid of zero
+/// thickness is a sheet); for a mesh, finite vertices and triangles that index them. The
+/// recorder refuses to write what this refuses.
+pub(crate) fn check_body(b: &BodyFrame) -> Result<(), String> {
     let finite = |v: &[f32]| v.iter().all(|c| c.is_finite());
     if !finite(&b.position) || !finite(&b.rotation) {
         return Err("its pose is not finite".into());
@@ -693,10 +697,13 @@ fn check_body(b: &BodyFrame) -> Result<(), String> {
             Vec::new()
         }
     };
-    if let Some(s) = sizes.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
+    if let Some(s) = sizes.iter().find(|s| !(s.is_finite() && **s >= 0.0)) {
         return Err(format!(
-            "a size of its shape is {s}, not positive and finite"
+            "a size of its shape is {s}, not finite and at least 0"
         ));
+    }
+    if !sizes.is_empty() && sizes.iter().all(|&s| s == 0.0) {
+        return Err("its shape has no extent: every size is 0".into());
     }
     Ok(())
 }
@@ -736,7 +743,14 @@ mod tests {
             "{e}"
         );
         let e = decoded(body(Shape::Ball { radius: -1.0 }, [0.0; 3])).unwrap_err();
-        assert!(e.contains("not positive"), "{e}");
+        assert!(e.contains("at least 0"), "{e}");
+        let e = decoded(body(Shape::Ball { radius: 0.0 }, [0.0; 3])).unwrap_err();
+        assert!(e.contains("no extent"), "{e}");
+        // A sheet, as rigid-couple samples one.
+        let sheet = Shape::Cuboid {
+            half_extents: [1.0, 0.0, 1.0],
+        };
+        assert!(decoded(body(sheet, [0.0; 3])).is_ok());
         assert!(decoded(body(Shape::Ball { radius: 1.0 }, [f32::NAN, 0.0, 0.0])).is_err());
     }
 

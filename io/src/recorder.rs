@@ -264,9 +264,14 @@ impl Recorder {
 
     /// Writes one frame — `/fluid`, `/diffuse` (if present), `/bodies`, then `/stats` — and
     /// closes the chunk, so the frame survives the process being killed. Refuses, writing
-    /// nothing of it, a frame whose columns differ in length or whose number
-    /// (`FrameStats::frame`) does not follow the last one's, which the reader would take for
-    /// a lost frame.
+    /// nothing of it, what the reader would take for damage: a frame whose columns differ in
+    /// length; whose number (`FrameStats::frame`) does not follow the last one's (a lost
+    /// frame); which holds a value that is not finite, or a body it could not rebuild (a
+    /// size below 0 or every size 0, a mesh triangle past its vertices); or whose channels
+    /// differ from the first frame's (a lost message). Every frame holds the same channels:
+    /// `/fluid` when [`Frame::fluid`] is set, `/diffuse` when [`Frame::diffuse`] is, and
+    /// `/bodies` when there are bodies or a [`Frame::domain`], so a recording whose bodies
+    /// come and go sets the domain in every frame.
     pub fn write_frame(&mut self, frame: &Frame) -> Result<(), RecordError> {
         check_frame(frame, self.last_frame, self.first_channels)?;
         self.last_frame = Some(frame.stats.frame);
@@ -468,6 +473,10 @@ fn check_frame(
     for body in &frame.bodies {
         if let Some(field) = non_finite(body, &format!("body {:?}", body.name)) {
             return refuse(format!("{field} is not finite"));
+        }
+        // The reader takes a body it cannot rebuild for damage.
+        if let Err(e) = crate::channels::check_body(body) {
+            return refuse(format!("body {:?}: {e}", body.name));
         }
     }
     if let Some(first) = first_channels {

@@ -560,6 +560,24 @@ fn frames_that_cannot_be_read_back_are_refused() {
     nan.bodies[0].position[1] = f32::INFINITY;
     let e = rec.write_frame(&nan).unwrap_err();
     assert!(e.to_string().contains(".position[1] is not finite"), "{e}");
+    // A body the reader could not rebuild (every frame of the recording was lost to one).
+    for (shape, why) in [
+        (Shape::Ball { radius: -1.0 }, "at least 0"),
+        (Shape::Ball { radius: 0.0 }, "no extent"),
+        (
+            Shape::Mesh {
+                vertices: vec![[0.0; 3]; 3],
+                triangles: vec![[0, 1, 3]],
+            },
+            "past the mesh's 3 vertices",
+        ),
+    ] {
+        let mut odd = frame(1, fluid(3, 3));
+        odd.bodies = bodies(1);
+        odd.bodies[0].shape = shape;
+        let e = rec.write_frame(&odd).unwrap_err();
+        assert!(e.to_string().contains(why), "{e}");
+    }
     // Nor does a run ever record a position, velocity, density or pressure that is not
     // finite: the reader takes one for damage.
     let mut nan = frame(1, fluid(3, 3));
