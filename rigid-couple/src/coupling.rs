@@ -178,8 +178,9 @@ impl Coupling {
         }
     }
 
-    /// Couples the Rapier body `handle` to the fluid under `name`: samples all its colliders
-    /// into one boundary body (fixed bodies into static particles, dynamic and kinematic ones
+    /// Couples the Rapier body `handle` to the fluid under `name`: samples all its solid
+    /// colliders (not its sensors, which Rapier lets everything pass through) into one
+    /// boundary body (fixed bodies into static particles, dynamic and kinematic ones
     /// into movable particles) and removes the fluid particles it overlaps. Returns the
     /// body's index in [`Coupling::bodies`].
     ///
@@ -218,15 +219,22 @@ impl Coupling {
                 name: name.clone(),
                 reason: "no such Rapier body".into(),
             })?;
-        if body.colliders().is_empty() {
+        // Sensors detect overlaps and stop nothing, in Rapier as for the fluid.
+        let solid: Vec<ColliderHandle> = body
+            .colliders()
+            .iter()
+            .copied()
+            .filter(|&ch| !self.physics.colliders[ch].is_sensor())
+            .collect();
+        if solid.is_empty() {
             return Err(CouplingError::Body {
                 name,
-                reason: "the body has no collider to sample".into(),
+                reason: "the body has no collider to sample (sensors are not sampled)".into(),
             });
         }
         let sampling = Self::sampling(fluid);
         let mut local = Vec::new();
-        for &ch in body.colliders() {
+        for &ch in &solid {
             let collider = &self.physics.colliders[ch];
             let pose = collider
                 .position_wrt_parent()
@@ -272,7 +280,7 @@ impl Coupling {
         let mut sample_grid = sph_core::Grid::new(d);
         sample_grid.build(&world_points);
         let mut solids = Vec::new();
-        for &ch in body.colliders() {
+        for &ch in &solid {
             let c = &self.physics.colliders[ch];
             let pose = pose * c.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
             solid_parts(pose, c.shared_shape(), &mut solids);
@@ -311,8 +319,7 @@ impl Coupling {
                 name: name.clone(),
                 reason: e.to_string(),
             })?;
-        let colliders: Vec<ColliderHandle> = self.physics.bodies[handle].colliders().to_vec();
-        for ch in colliders {
+        for ch in solid {
             let c = &mut self.physics.colliders[ch];
             c.set_contact_skin(c.contact_skin().max(r));
         }

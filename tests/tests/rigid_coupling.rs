@@ -391,6 +391,55 @@ fn float_box(fluid: &mut World, coupling: &mut Coupling) -> RigidBodyHandle {
     handle
 }
 
+/// A sensor collider on a body stops nothing, in Rapier or in the fluid: a box carrying a
+/// large sensor ball is sampled and displaces fluid as the box alone does, and a body with
+/// only a sensor is refused. (Sensors were sampled as solid: a 0.14 m trigger ball turned a
+/// body's 10 boundary particles into 131 and the fluid collided with it.)
+#[test]
+fn sensors_are_not_sampled() {
+    let couple = |sensor: bool| {
+        let (mut fluid, mut coupling) = tank(
+            0.0125,
+            [0.6, 0.5, 0.6],
+            Aabb::new([0.0; 3], [0.6, 0.25, 0.6]),
+        );
+        let before = fluid.positions().len();
+        let (handle, _) = coupling.physics_mut().insert(
+            RigidBodyBuilder::dynamic().translation(Vector::new(0.3, 0.25, 0.3)),
+            ColliderBuilder::cuboid(0.1, 0.06, 0.1).density(500.0),
+        );
+        if sensor {
+            coupling.physics_mut().insert_collider(
+                ColliderBuilder::ball(0.2).sensor(true).density(0.0),
+                Some(handle),
+            );
+        }
+        coupling
+            .add_body(&mut fluid, "box", handle)
+            .expect("coupled");
+        let id = coupling.bodies()[0].boundary();
+        let samples = fluid.boundary().body_positions(id).len();
+        (samples, before - fluid.positions().len())
+    };
+    let (alone, with_sensor) = (couple(false), couple(true));
+    assert!(alone.0 > 0 && alone.1 > 0, "{alone:?}");
+    assert_eq!(with_sensor, alone, "samples and fluid removed");
+    let (mut fluid, mut coupling) = tank(
+        0.0125,
+        [0.6, 0.5, 0.6],
+        Aabb::new([0.0; 3], [0.6, 0.25, 0.6]),
+    );
+    let (handle, _) = coupling.physics_mut().insert(
+        RigidBodyBuilder::dynamic().translation(Vector::new(0.3, 0.4, 0.3)),
+        ColliderBuilder::ball(0.05).sensor(true),
+    );
+    let e = coupling
+        .add_body(&mut fluid, "trigger", handle)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("trigger") && e.contains("sensors"), "{e}");
+}
+
 #[test]
 fn a_body_placed_in_the_fluid_does_not_blow_it_up() {
     // The same pool with and without a box placed half under water from the start (at its
