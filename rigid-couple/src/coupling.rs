@@ -78,12 +78,16 @@ impl CoupledBody {
         &self.local
     }
 
-    /// The fluid's force (N) on it in the last step.
+    /// The fluid's force (N) on it in the last step. Zero for a fixed body, whose boundary
+    /// particles are static and carry no force (a static layer keeps positions and volumes
+    /// only); to read the fluid's force on a body that never moves, couple it as a kinematic
+    /// body that is never moved (`RigidBodyBuilder::kinematic_velocity_based()`).
     pub fn fluid_force(&self) -> Vector {
         self.force
     }
 
-    /// The fluid's torque (N·m) about its centre of mass in the last step.
+    /// The fluid's torque (N·m) about its centre of mass in the last step; zero for a fixed
+    /// body, as [`CoupledBody::fluid_force`].
     pub fn fluid_torque(&self) -> Vector {
         self.torque
     }
@@ -123,7 +127,14 @@ pub struct Coupling {
 }
 
 impl Coupling {
-    /// Couples `physics` to `fluid`, whose gravity it takes. No body is coupled yet.
+    /// Couples `physics` to `fluid`, whose gravity it takes. No body is coupled yet. The
+    /// coupling owns the Rapier world and steps it, every body in it, over each fluid step
+    /// ([`Coupling::step`]), setting `integration_parameters.dt` to each substep; the other
+    /// integration parameters stay as given. Rapier's contact tolerances scale with its
+    /// `length_unit` (default 1 m): `sph run` sets it to `10·r` so that contacts are as
+    /// precise at every scene scale, and an engine may do the same before this call. An
+    /// engine that must step its own Rapier world couples by hand instead, through
+    /// [`sph_core::Boundary::body_motion_mut`] and [`sph_core::Boundary::body_forces`].
     pub fn new(mut physics: PhysicsWorld, fluid: &World) -> Self {
         let g = fluid.config().gravity;
         physics.gravity = Vector::new(g[0], g[1], g[2]);
@@ -146,9 +157,16 @@ impl Coupling {
         &mut self.physics
     }
 
-    /// The coupled bodies, in the order they were added.
+    /// The coupled bodies, in the order they were added. [`Coupling::remove_body`] takes one
+    /// out as `Vec::remove` does, so the bodies after it move down one place: keep a body's
+    /// Rapier handle and look it up with [`Coupling::body`] rather than keep its index.
     pub fn bodies(&self) -> &[CoupledBody] {
         &self.bodies
+    }
+
+    /// The coupled body of the Rapier body `handle`, if it is coupled.
+    pub fn body(&self, handle: RigidBodyHandle) -> Option<&CoupledBody> {
+        self.bodies.iter().find(|b| b.handle == handle)
     }
 
     /// The longest Rapier step (s); a longer fluid step is split into equal substeps.
@@ -182,7 +200,8 @@ impl Coupling {
     /// colliders (not its sensors, which Rapier lets everything pass through) into one
     /// boundary body (fixed bodies into static particles, dynamic and kinematic ones
     /// into movable particles) and removes the fluid particles it overlaps. Returns the
-    /// body's index in [`Coupling::bodies`].
+    /// body's index in [`Coupling::bodies`], which holds until a body added before it is
+    /// removed ([`Coupling::body`] finds it by handle at any time).
     ///
     /// Each of the body's colliders gets a Rapier contact skin of at least a particle radius
     /// `r` (as do [`Coupling::add_domain_walls`]' walls), so that two coupled solids in contact

@@ -515,8 +515,10 @@ fn a_decoupled_body_falls_freely_and_the_fluid_no_longer_feels_it() {
     let e = coupling.step(&mut other).unwrap_err().to_string();
     assert!(e.contains("box") && e.contains("world"), "{e}");
     assert_eq!(other.time(), t);
+    assert_eq!(coupling.body(handle).map(|b| b.name()), Some("box"));
     let removed = coupling.remove_body(&mut fluid, handle).expect("decoupled");
     assert_eq!(removed.name(), "box");
+    assert!(coupling.body(handle).is_none());
     assert!(coupling.bodies().is_empty());
     assert!(!fluid.boundary().contains(removed.boundary()));
     let start = fluid.time();
