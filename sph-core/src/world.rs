@@ -392,7 +392,12 @@ impl World {
 
     /// A world with the given fluid particles (an engine's own sampling). The configuration's
     /// `fluid` blocks are ignored, neither checked nor kept (the world's [`World::config`]
-    /// has none). With DFSPH, the first step treats the particles' density
+    /// has none). Every particle has the mass `ρ0·(2r)³`, so the particles must sample the
+    /// fluid at its rest density: about one per `(2r)³`, no two closer than about `2r`, and
+    /// at least `r` inside the domain's walls, as [`sample_block`](crate::sample_block)
+    /// places them. Closer ones start compressed (a particle given twice, a lattice finer than
+    /// `2r`), and past `max_density_error` the first step fails with
+    /// [`StepError::DensityError`]. With DFSPH, the first step treats the particles' density
     /// error as their sampling's and moves them out of it without keeping a velocity (as for
     /// [`World::new`]'s lattice); particles taken mid-flow from another simulation should
     /// come with a checkpoint ([`World::from_state`]) instead.
@@ -655,7 +660,11 @@ impl World {
         Ok(world)
     }
 
-    /// Adds a boundary body sampled as `points` (world coordinates). A movable body's
+    /// Adds a boundary body sampled as `points` (world coordinates), at spacing `2r` as
+    /// the `sph-rigid-couple` crate's sampler places them. Fluid within
+    /// about `2r` of the points is left where it is and compressed at the next step, which
+    /// fails as a [`StepError::DensityError`] if the body was placed in the fluid: remove the
+    /// fluid it overlaps first ([`World::remove_fluid`]; `Coupling::add_body` does). A movable body's
     /// particles keep the order given; they are then moved by its owner through
     /// [`World::body_motion_mut`], and the fluid's force on them is read from
     /// [`Boundary::body_forces`]. A static body's particles are stored in Z-order instead
