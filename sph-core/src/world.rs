@@ -737,6 +737,87 @@ impl World {
         self.boundary.update_grid();
     }
 
+    /// Adds fluid particles between steps (an emitter's, an engine's own inflow), at the
+    /// positions and velocities given; they take part from the next step on. Like
+    /// [`World::with_fluid`]'s, each has the mass `ρ0·(2r)³`, so they must sample the fluid
+    /// at its rest density, about `2r` apart and as far from the fluid and the boundary
+    /// already there: a particle placed closer starts compressed and is pushed out at the
+    /// next step. The speed of sound stays the one the world was built with (set
+    /// [`Config::speed_of_sound`] for fluid that will enter faster or fall farther than the
+    /// first fluid, or WCSPH compresses it by about `(v/c)²`). The particles are re-sorted
+    /// with the rest at once, so no index is returned. Fails, adding nothing, if a position
+    /// or velocity is not finite, a position lies outside the domain, the two lists differ in
+    /// length, or the world would hold more than [`MAX_PARTICLES`]; the error names the
+    /// entry.
+    pub fn add_fluid(
+        &mut self,
+        positions: &[Vector3<f32>],
+        velocities: &[Vector3<f32>],
+    ) -> Result<(), ConfigError> {
+        if velocities.len() != positions.len() {
+            return Err(ConfigError::new(
+                "velocities",
+                format!(
+                    "{} velocities for {} particles",
+                    velocities.len(),
+                    positions.len()
+                ),
+            ));
+        }
+        if positions.is_empty() {
+            return Ok(());
+        }
+        if positions.len() > MAX_PARTICLES - self.positions.len() {
+            return Err(ConfigError::new(
+                "positions",
+                format!(
+                    "{} more particles would make {}, more than the {MAX_PARTICLES} a world can \
+                     index",
+                    positions.len(),
+                    self.positions.len() as u64 + positions.len() as u64
+                ),
+            ));
+        }
+        let (lo, hi) = (self.domain_min, self.domain_max);
+        for (i, (x, v)) in positions.iter().zip(velocities).enumerate() {
+            if !x.iter().all(|c| c.is_finite()) {
+                return Err(ConfigError::new(format!("positions[{i}]"), "is not finite"));
+            }
+            if !v.iter().all(|c| c.is_finite()) {
+                return Err(ConfigError::new(
+                    format!("velocities[{i}]"),
+                    "is not finite",
+                ));
+            }
+            if (0..3).any(|a| x[a] < lo[a] || x[a] > hi[a]) {
+                return Err(ConfigError::new(
+                    format!("positions[{i}]"),
+                    format!("({}, {}, {}) is outside the domain", x.x, x.y, x.z),
+                ));
+            }
+        }
+        let n = self.positions.len() + positions.len();
+        self.positions.extend_from_slice(positions);
+        self.velocities.extend_from_slice(velocities);
+        self.accelerations.resize(n, Vector3::zeros());
+        // Until their first step the new particles read the rest density and no pressure.
+        self.densities.resize(n, self.config.rest_density);
+        self.pressure_terms.resize(n, 0.0);
+        // The last step's velocities of the fluid already there are kept (the diffuse pass
+        // reads them); the new particles moved with none but their own.
+        if self.displaced {
+            self.solve.projected.extend_from_slice(velocities);
+        }
+        if !self.solve.viscous.warm.is_empty() {
+            self.solve.viscous.warm.resize(n, Vector3::zeros());
+        }
+        if matches!(self.config.solver, Solver::Dfsph(_)) {
+            self.solve.resize(n);
+        }
+        self.sort_and_rebuild(true);
+        Ok(())
+    }
+
     /// Removes the fluid particles for which `inside(x)` holds (e.g. those a newly placed
     /// body overlaps); returns how many. Fails, removing nothing, if no particle would be
     /// left.

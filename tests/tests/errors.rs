@@ -417,3 +417,36 @@ fn a_density_error_names_the_remedy_of_its_solver() {
         assert!(not.is_none_or(|not| !msg.contains(not)), "{msg}");
     }
 }
+
+/// Fluid added between steps that the world cannot take is refused by name, adding nothing:
+/// a position or velocity that is not finite, a position outside the domain, lists of
+/// different lengths.
+#[test]
+fn added_fluid_is_checked_and_named() {
+    let mut world = World::new(base()).unwrap();
+    world.step().unwrap();
+    let before = (world.positions().to_vec(), world.velocities().to_vec());
+    let x = vec![Vector3::new(0.3, 0.3, 0.3), Vector3::new(0.32, 0.3, 0.3)];
+    let v = vec![Vector3::zeros(); 2];
+    let mut nan = x.clone();
+    nan[1].y = f32::NAN;
+    let mut fast = v.clone();
+    fast[0].x = f32::INFINITY;
+    let mut outside = x.clone();
+    outside[1].z = 0.6;
+    for (xs, vs, field, why) in [
+        (&nan, &v, "positions[1]", "not finite"),
+        (&x, &fast, "velocities[0]", "not finite"),
+        (&outside, &v, "positions[1]", "outside the domain"),
+        (&x, &v[..1].to_vec(), "velocities", "1 velocities for 2"),
+    ] {
+        let e = world.add_fluid(xs, vs).unwrap_err();
+        assert_eq!(e.field, field, "{e}");
+        assert!(e.to_string().contains(why), "{e}");
+    }
+    // Nothing was added, and the world steps on as before.
+    assert!(world.positions() == &before.0[..] && world.velocities() == &before.1[..]);
+    world.add_fluid(&x, &v).unwrap();
+    assert_eq!(world.positions().len(), before.0.len() + 2);
+    world.step().unwrap();
+}
