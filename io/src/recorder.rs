@@ -139,7 +139,8 @@ pub struct Recorder {
     sequences: Vec<u32>,
     frames: u64,
     /// The number of the last frame written.
-    last_frame: Option<u64>,
+    /// The last frame's number and time.
+    last_frame: Option<(u64, u64)>,
     /// Which of `/fluid`, `/diffuse` and `/bodies` the first frame held.
     first_channels: Option<[bool; 3]>,
     fluid_points: u64,
@@ -266,7 +267,8 @@ impl Recorder {
     /// closes the chunk, so the frame survives the process being killed. Refuses, writing
     /// nothing of it, what the reader would take for damage: a frame whose columns differ in
     /// length; whose number (`FrameStats::frame`) does not follow the last one's (a lost
-    /// frame); which holds a value that is not finite, or a body it could not rebuild (a
+    /// frame) or whose time is before the last one's; which holds two bodies of one name (a
+    /// body is its name in `/bodies`), a value that is not finite, or a body it could not rebuild (a
     /// size below 0 or every size 0, a mesh triangle past its vertices); or whose channels
     /// differ from the first frame's (a lost message). Every frame holds the same channels:
     /// `/fluid` when [`Frame::fluid`] is set, `/diffuse` when [`Frame::diffuse`] is, and
@@ -274,7 +276,7 @@ impl Recorder {
     /// come and go sets the domain in every frame.
     pub fn write_frame(&mut self, frame: &Frame) -> Result<(), RecordError> {
         check_frame(frame, self.last_frame, self.first_channels)?;
-        self.last_frame = Some(frame.stats.frame);
+        self.last_frame = Some((frame.stats.frame, frame.time_ns));
         self.first_channels.get_or_insert(frame.channels());
         let start = Instant::now();
         let t = frame.time_ns;
@@ -415,10 +417,10 @@ impl BackgroundRecorder {
 }
 
 /// [`Recorder::write_frame`]'s checks: every column as long as the positions, and frame
-/// numbers that follow one another.
+/// numbers that follow one another, times that never go back, body names used once.
 fn check_frame(
     frame: &Frame,
-    last: Option<u64>,
+    last: Option<(u64, u64)>,
     first_channels: Option<[bool; 3]>,
 ) -> Result<(), RecordError> {
     let number = frame.stats.frame;
@@ -428,10 +430,18 @@ fn check_frame(
             reason,
         })
     };
-    if number != last.map_or(0, |last| last + 1) {
-        let after = last.map_or("is the first".to_string(), |l| format!("follows frame {l}"));
+    if number != last.map_or(0, |(last, _)| last + 1) {
+        let after = last.map_or("is the first".to_string(), |(l, _)| {
+            format!("follows frame {l}")
+        });
         return refuse(format!(
             "{after}: frames are numbered 0, 1, 2, … in FrameStats::frame"
+        ));
+    }
+    if let Some((l, t)) = last.filter(|&(_, t)| frame.time_ns < t) {
+        return refuse(format!(
+            "its time {} ns is before frame {l}'s, {t} ns: a recording's time never goes back",
+            frame.time_ns
         ));
     }
     if let Some(f) = &frame.fluid {
@@ -470,7 +480,12 @@ fn check_frame(
     if let Some(field) = non_finite(&frame.stats, "stats") {
         return refuse(format!("{field} is not finite"));
     }
+    let mut names = std::collections::HashSet::new();
     for body in &frame.bodies {
+        // A body is its name in `/bodies` (the entity's id): two would be drawn as one.
+        if !names.insert(body.name.as_str()) {
+            return refuse(format!("two bodies are named {:?}", body.name));
+        }
         if let Some(field) = non_finite(body, &format!("body {:?}", body.name)) {
             return refuse(format!("{field} is not finite"));
         }

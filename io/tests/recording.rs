@@ -500,7 +500,7 @@ fn repair_makes_a_truncated_file_whole() {
 /// written: columns of different lengths (it once panicked slicing them), frame numbers that
 /// do not follow one another from 0 (read back as a lost frame), and a frame without a
 /// channel the first frame had, or with one it had not (read back as a lost message), or with
-/// a number JSON cannot hold.
+/// a number JSON cannot hold, a time before the last frame's or two bodies of one name.
 #[test]
 fn frames_that_cannot_be_read_back_are_refused() {
     let path = temp("refused.mcap");
@@ -589,6 +589,16 @@ fn frames_that_cannot_be_read_back_are_refused() {
         "{e}"
     );
     rec.write_frame(&frame(1, fluid(3, 3))).unwrap();
+    // A time before the last frame's; two bodies of one name (drawn as one).
+    let mut back = frame(2, fluid(3, 3));
+    back.time_ns = 500;
+    let e = rec.write_frame(&back).unwrap_err();
+    assert!(e.to_string().contains("never goes back"), "{e}");
+    let mut twins = frame(2, fluid(3, 3));
+    twins.bodies = bodies(1);
+    twins.bodies[1].name = twins.bodies[0].name.clone();
+    let e = rec.write_frame(&twins).unwrap_err();
+    assert!(e.to_string().contains("two bodies are named"), "{e}");
     rec.finish().unwrap();
     let back = Recording::open(&path).unwrap().read_all();
     assert!(back.error.is_none(), "{:?}", back.error);
