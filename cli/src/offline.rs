@@ -200,6 +200,7 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
                 particle_mass: fluid_config.rest_density * d * d * d,
                 gravity: Vector3::from(fluid_config.gravity),
                 domain: fluid_config.domain,
+                walls: fluid_config.walls.then_some(fluid_config.domain),
                 obstacles: ObstacleSet::new(&obstacle_grid, &obstacles, 0).map(|set| Obstacles {
                     sets: [Some(set), None],
                 }),

@@ -6,10 +6,10 @@ use crate::config::{DiffuseConfig, KindParams};
 use crate::fluid::{FluidColumns, FluidState};
 use crate::particles::{DiffuseParticles, Fate, Kind};
 use rayon::prelude::*;
-use sph_core::CubicSpline;
 use sph_core::grid::{CellCoord, cell_coord};
 use sph_core::lanes::{self, CellReach, Lane, Packed};
 use sph_core::nalgebra::Vector3;
+use sph_core::{Aabb, CubicSpline};
 use std::cell::RefCell;
 
 /// The kind of a diffuse particle with `n` fluid neighbours: spray below `thresholds[0]`,
@@ -89,7 +89,53 @@ fn fluid_sums(kernel: &CubicSpline, x: &Vector3<f32>, pk: &Packed<6>) -> (u32, f
     (n, lanes::sum(sw), v)
 }
 
-/// Advances every diffuse particle by `dt`: counts its fluid neighbours within `h` and
+/// The fluid particles within `h` of `x` mirrored in the faces of `walls` within `h` of
+/// it, and in each pair and the three of them (a corner), from the packed candidates: the
+/// fluid a wall stands for when a diffuse particle's class is counted. A face holds the
+/// fluid as more fluid would, so under water beside a wall the count is about the open
+/// water's, and at the free surface beside it about the open surface's. Every mirrored
+/// neighbour is a candidate already: `|x_j − m| < h` for the mirror image `m` of `x`
+/// implies `|x_j − x| < h`. **\[choice\]** scheme.md §3 counts fluid neighbours only,
+/// which made a bubble within `h` of a wall, half its support solid, foam: 71% of scene 1's
+/// foam at 0.5 s lay on the floor and walls under some 30 m of water (a review,
+/// 2026-12-18).
+#[inline]
+fn mirrored_neighbours(x: &Vector3<f32>, h: f32, walls: &Aabb, pk: &Packed<6>) -> u32 {
+    let face: [Option<f32>; 3] = std::array::from_fn(|a| {
+        if x[a] - walls.min[a] < h {
+            Some(walls.min[a])
+        } else if walls.max[a] - x[a] < h {
+            Some(walls.max[a])
+        } else {
+            None
+        }
+    });
+    if face.iter().all(Option::is_none) {
+        return 0;
+    }
+    let h2 = Lane::splat(h * h);
+    let mut n = 0;
+    for mask in 1..8_usize {
+        if (0..3).any(|a| mask & (1 << a) != 0 && face[a].is_none()) {
+            continue;
+        }
+        // The mirror image of `x` in the chosen faces; `|x_j − m| = |m(x_j) − x|`.
+        let m: [f32; 3] = std::array::from_fn(|a| match face[a] {
+            Some(f) if mask & (1 << a) != 0 => 2.0 * f - x[a],
+            _ => x[a],
+        });
+        let (px, py, pz) = (Lane::splat(m[0]), Lane::splat(m[1]), Lane::splat(m[2]));
+        for ((&bx, &by), &bz) in pk.col(0).iter().zip(pk.col(1)).zip(pk.col(2)) {
+            let (dx, dy, dz) = (px - bx, py - by, pz - bz);
+            let r2 = dx * dx + dy * dy + dz * dz;
+            n += r2.simd_lt(h2).to_bitmask().count_ones();
+        }
+    }
+    n
+}
+
+/// Advances every diffuse particle by `dt`: counts its fluid neighbours within `h` (and the
+/// fluid the walls stand for, [`FluidState::walls`]: mirrored in each face within `h`) and
 /// classifies it, averages the fluid velocity `ṽ_f = Σ v_f W / Σ W` (eq. 23; 0 without
 /// neighbours), updates its velocity (eq. 24) with its kind's constants — spray's for all
 /// when `coupling` is off — and its position (eq. 25), and decays its lifetime by `k_t·Δt`
@@ -136,7 +182,8 @@ pub fn advect(
                     }
                     let (n, sum_w, sum_wv) = fluid_sums(&fluid.kernel, x, pk);
                     let k = if config.coupling {
-                        classify(n, config.neighbours)
+                        let mirrored = fluid.walls.map_or(0, |w| mirrored_neighbours(x, h, &w, pk));
+                        classify(n + mirrored, config.neighbours)
                     } else {
                         Kind::Spray
                     };

@@ -183,6 +183,12 @@ pub struct FluidState<'a> {
     pub gravity: Vector3<f32>,
     /// The domain; diffuse particles that leave it are deleted.
     pub domain: Aabb,
+    /// The box whose faces are walls holding the fluid (a world's domain when it has walls),
+    /// or `None` for an open domain. A wall holds water as more water would: a diffuse
+    /// particle's neighbour count for its class takes the fluid mirrored in each face within
+    /// `h` of it too ([`crate::advection::advect`]), so a bubble beside a wall or on the floor
+    /// under deep water is a bubble, not foam.
+    pub walls: Option<Aabb>,
     /// Bodies to keep diffuse particles out of.
     pub obstacles: Option<Obstacles<'a>>,
 }
@@ -210,8 +216,8 @@ impl<'a> FluidState<'a> {
     /// Checks what the pass relies on: one velocity (and density, if given) a particle, a
     /// grid over as many points as there are positions, with cells of the kernel's support
     /// radius, a positive particle radius, mass and rest density, a support radius of
-    /// [`MIN_SUPPORT`] to [`MAX_SUPPORT`] particle radii, a finite gravity, a domain
-    /// whose corners are finite and ordered, and each obstacle set's grid over as many points
+    /// [`MIN_SUPPORT`] to [`MAX_SUPPORT`] particle radii, a finite gravity, a domain (and
+    /// walls) whose corners are finite and ordered, and each obstacle set's grid over as many points
     /// as its positions. An engine that fills the fields itself gets an error naming the
     /// field, where a mismatch would otherwise index out of bounds or give wrong neighbours
     /// silently. Only the counts are checked, not where each point lies: a grid built over
@@ -281,12 +287,16 @@ impl<'a> FluidState<'a> {
                 format!("must be finite, got {:?}", self.gravity),
             ));
         }
-        let (lo, hi) = (self.domain.min, self.domain.max);
-        if !(0..3).all(|a| lo[a].is_finite() && hi[a].is_finite() && lo[a] < hi[a]) {
-            return Err(FluidStateError::new(
-                "domain",
-                format!("must have finite corners, min below max, got {lo:?} to {hi:?}"),
-            ));
+        for (field, b) in [("domain", Some(self.domain)), ("walls", self.walls)] {
+            let Some(Aabb { min: lo, max: hi }) = b else {
+                continue;
+            };
+            if !(0..3).all(|a| lo[a].is_finite() && hi[a].is_finite() && lo[a] < hi[a]) {
+                return Err(FluidStateError::new(
+                    field,
+                    format!("must have finite corners, min below max, got {lo:?} to {hi:?}"),
+                ));
+            }
         }
         for set in self.obstacles.iter().flat_map(|o| o.sets.iter().flatten()) {
             if set.grid().len() != set.positions().len() {
@@ -318,6 +328,7 @@ impl<'a> FluidState<'a> {
             particle_mass: world.particle_mass(),
             gravity: Vector3::from(world.config().gravity),
             domain: world.config().domain,
+            walls: world.config().walls.then_some(world.config().domain),
             obstacles: (boundary.body_count() > walls).then(|| Obstacles {
                 sets: std::array::from_fn(|k| {
                     let layer = &boundary.layers()[k];

@@ -464,6 +464,7 @@ mod tests {
             particle_mass: 1.0,
             gravity: Vector3::zeros(),
             domain: Aabb::new([-1.0; 3], [1.0; 3]),
+            walls: None,
             obstacles: None,
         };
         let columns = FluidColumns::of(&fluid);

@@ -78,6 +78,8 @@ impl StillPool {
             particle_mass: 1000.0 * d * d * d,
             gravity: Vector3::new(0.0, -g, 0.0),
             domain: self.domain,
+            // The pool stands in a tank: the domain's faces are its walls.
+            walls: Some(self.domain),
             obstacles: None,
         }
     }

@@ -93,6 +93,78 @@ fn a_bubble_rises_to_the_surface_and_turns_into_foam() {
     println!("bubble became foam after {f} steps at y = {y}");
 }
 
+/// A wall holds water as more water would: a diffuse particle under water beside a wall, on
+/// the floor or in a corner is a bubble, as in open water, and one at the free surface
+/// beside a wall is foam, as at the open surface. (Counting fluid neighbours alone, half
+/// the support solid made bubbles on the floor foam: 71% of scene 1's foam lay under some
+/// 30 m of water, a review found.) Without walls (an open domain) the count is the fluid's.
+#[test]
+fn beside_a_wall_the_class_is_that_of_open_water() {
+    let pool = pool();
+    let (r, surface) = (pool.radius, pool.surface());
+    let cases = [
+        (
+            "under water, mid-pool",
+            Vector3::new(0.05, 0.04, 0.05),
+            Kind::Bubble,
+        ),
+        (
+            "on the floor",
+            Vector3::new(0.05, 0.6 * r, 0.05),
+            Kind::Bubble,
+        ),
+        (
+            "beside a side wall",
+            Vector3::new(0.6 * r, 0.04, 0.05),
+            Kind::Bubble,
+        ),
+        (
+            "in a corner of the floor",
+            Vector3::new(0.6 * r, 0.6 * r, 0.6 * r),
+            Kind::Bubble,
+        ),
+        (
+            "at the surface, mid-pool",
+            Vector3::new(0.05, surface, 0.05),
+            Kind::Foam,
+        ),
+        (
+            "at the surface beside a wall",
+            Vector3::new(0.6 * r, surface, 0.05),
+            Kind::Foam,
+        ),
+        (
+            "in the air beside a wall",
+            Vector3::new(0.6 * r, 0.2, 0.05),
+            Kind::Spray,
+        ),
+    ];
+    let classes = |fluid: &FluidState| -> Vec<Kind> {
+        cases
+            .iter()
+            .map(|(_, x, _)| {
+                let mut sys = DiffuseSystem::new(DiffuseConfig::default()).unwrap();
+                assert!(sys.insert(*x, Vector3::zeros(), 1.0));
+                sys.step(fluid, 1e-6).unwrap();
+                sys.particles().kinds()[0]
+            })
+            .collect()
+    };
+    let walled = classes(&pool.state(G));
+    for ((what, x, kind), got) in cases.iter().zip(&walled) {
+        assert_eq!(got, kind, "{what} at {x:?}");
+    }
+    // An open domain counts the fluid alone: in the corner seven-eighths of the support are
+    // empty (7 neighbours on this lattice; on the floor 24 of open water's 33 are left, still
+    // a bubble here, fewer in a flow that has left the lattice).
+    let open = classes(&FluidState {
+        walls: None,
+        ..pool.state(G)
+    });
+    assert_eq!(open[0], Kind::Bubble);
+    assert_eq!(open[3], Kind::Foam, "in a corner of an open domain");
+}
+
 #[test]
 fn foam_on_a_still_pool_stays_on_the_surface_and_expires() {
     let pool = pool();
