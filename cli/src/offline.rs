@@ -246,6 +246,8 @@ pub fn rerun(input: &Path, output: &Path, config: DiffuseConfig) -> Result<()> {
                 std::fs::remove_file(&tmp).ok();
                 return Err(e).with_context(|| format!("cannot write {}", output.display()));
             }
+            // What an earlier re-run killed outright left beside the output.
+            sph_io::files::remove_stale_scratch(output, &[input]);
             let c = system.counts();
             say!(
                 "{}: {frames} frames, diffuse re-run in {:.1} s; live at the end: spray {} foam {} \

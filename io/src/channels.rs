@@ -652,8 +652,6 @@ pub fn decode_scene(update: &SceneUpdate) -> Result<DecodedScene, String> {
     Ok((bodies, domain))
 }
 
-/// Whether a decoded body is one a reader can rebuild: a finite pose, positive finite sizes,
-/// a mesh whose triangles index its own vertices.
 /// Whether a recorded body can be rebuilt: a finite pose; for a primitive, sizes that are
 /// finite and not negative, not all zero (as `rigid-couple` samples them: a cuboid of zero
 /// thickness is a sheet); for a mesh, finite vertices and triangles that index them. The

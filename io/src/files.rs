@@ -6,11 +6,8 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 /// A path beside `dest` that no file holds: `dest` with `.<process id>.tmp`, and a counter
-/// after it if that is taken (never an input of the command, which exists). Scratch files
-/// beside `dest` that a process left when it was killed outright (SIGKILL, a power cut: no
-/// chance to remove its own) are removed first ([`remove_stale_scratch`]).
+/// after it if that is taken (never an input of the command, which exists).
 pub fn scratch_path(dest: &Path) -> PathBuf {
-    remove_stale_scratch(dest);
     let pid = std::process::id();
     let mut path = beside(dest, &format!(".{pid}.tmp"));
     let mut k = 1;
@@ -22,11 +19,16 @@ pub fn scratch_path(dest: &Path) -> PathBuf {
 }
 
 /// Removes the scratch files beside `dest` ([`scratch_path`]'s names, `.<pid>.tmp` and
-/// `.<pid>.tmp.<k>`) whose process no longer runs and that no process holds locked (a
-/// [`crate::Recorder`] locks the file it writes). Only where a process's liveness can be
-/// read (`/proc` on Linux); elsewhere nothing is removed. Errors are ignored: a file that
+/// `.<pid>.tmp.<k>`) that a process killed outright left (SIGKILL, a power cut: no chance to
+/// remove its own): those whose process no longer runs and that no process holds locked (a
+/// [`crate::Recorder`] locks the file it writes), other than the `inputs` of the command
+/// (a killed run's scratch recording is a readable partial one, which `sph repair` may be
+/// recovering). Called once a command has written `dest`, never while checking it, so a
+/// refused command removes nothing. Only where a process's liveness can be read (`/proc` on
+/// Linux, in this process's view: a process of another PID namespace looks gone, so only
+/// unlocked files are taken); elsewhere nothing is removed. Errors are ignored: a file that
 /// cannot be removed stays as it was.
-pub fn remove_stale_scratch(dest: &Path) {
+pub fn remove_stale_scratch(dest: &Path, inputs: &[&Path]) {
     #[cfg(target_os = "linux")]
     {
         let dir = match dest.parent() {
@@ -49,6 +51,7 @@ pub fn remove_stale_scratch(dest: &Path) {
             };
             let matches = beside(dest, &suffix).file_name() == Some(name.as_os_str());
             if !matches
+                || inputs.iter().any(|i| same_file(i, &path))
                 || pid == std::process::id()
                 || Path::new("/proc").join(pid.to_string()).exists()
                 || !entry.file_type().is_ok_and(|t| t.is_file())
@@ -62,7 +65,7 @@ pub fn remove_stale_scratch(dest: &Path) {
         }
     }
     #[cfg(not(target_os = "linux"))]
-    let _ = dest;
+    let _ = (dest, inputs);
 }
 
 /// The process id and counter in a scratch file's name, `….<pid>.tmp` or `….<pid>.tmp.<k>`.
@@ -283,20 +286,26 @@ pub fn check_json_replaceable(
 /// program's MCAP file, which has the same magic, was once overwritten.
 pub fn check_recording_replaceable(dest: &Path) -> Result<(), String> {
     check_replaceable(dest, mcap::MAGIC, "an MCAP recording")?;
-    if let Some(library) = recording_library(dest)
-        && !library.starts_with(LIBRARY)
-    {
-        return Err(format!(
-            "{} is an MCAP recording of another program (its header names `{library}`): it is \
-             not overwritten",
-            dest.display()
-        ));
-    }
+    check_own_recording(dest)?;
     check_not_being_written(dest)
 }
 
 /// The library name a [`crate::Recorder`]'s header starts with.
 pub(crate) const LIBRARY: &str = "sph-io ";
+
+/// Refuses an MCAP file whose header names another library than this program's: rewritten
+/// in place (`sph repair` without `-o`), its other channels, attachments and metadata would
+/// be lost. A file whose header cannot be read (cut short) passes.
+pub fn check_own_recording(path: &Path) -> Result<(), String> {
+    match recording_library(path) {
+        Some(library) if !library.starts_with(LIBRARY) => Err(format!(
+            "{} is an MCAP recording of another program (its header names `{library}`): it is \
+             left as it is",
+            path.display()
+        )),
+        _ => Ok(()),
+    }
+}
 
 /// The library named by the header record of the MCAP file at `path`, if the file holds a
 /// whole one: after the magic, opcode 0x01, its length, then the profile and the library,
@@ -311,7 +320,7 @@ fn recording_library(path: &Path) -> Option<String> {
     let rest = head.strip_prefix(mcap::MAGIC)?;
     let (&opcode, rest) = rest.split_first()?;
     let len = u64::from_le_bytes(rest.get(..8)?.try_into().ok()?);
-    let record = rest.get(8..8 + usize::try_from(len).ok()?)?;
+    let record = rest.get(8..8_usize.checked_add(usize::try_from(len).ok()?)?)?;
     if opcode != 0x01 {
         return None;
     }
@@ -395,9 +404,46 @@ mod tests {
             e.contains("another program") && e.contains("`rosbag2`"),
             "{e}"
         );
+        // Nor repaired in place (its other channels would be lost): a recording with a frame
+        // whose header names another library.
+        let framed = dir.join("framed.mcap");
+        let meta = crate::SceneMeta {
+            name: "x".into(),
+            config: String::new(),
+            program_version: String::new(),
+        };
+        let mut recorder = crate::Recorder::create(&framed, &meta, Default::default()).unwrap();
+        recorder
+            .write_frame(&crate::Frame {
+                fluid: Some(crate::FluidFrame {
+                    positions: vec![[0.0; 3]],
+                    velocities: None,
+                    densities: None,
+                    pressures: None,
+                }),
+                ..Default::default()
+            })
+            .unwrap();
+        recorder.finish().unwrap();
+        let mut bytes = std::fs::read(&framed).unwrap();
+        let at = bytes
+            .windows(LIBRARY.len())
+            .position(|w| w == LIBRARY.as_bytes())
+            .unwrap();
+        bytes[at..at + 6].copy_from_slice(b"rosbag");
+        std::fs::write(&framed, &bytes).unwrap();
+        let e = crate::reader::repair(&framed, &framed)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("another program"), "{e}");
+        assert_eq!(std::fs::read(&framed).unwrap(), bytes);
         assert!(check_recording_replaceable(&own).is_ok());
         let cut = std::fs::read(&own).unwrap();
         std::fs::write(&foreign, &cut[..cut.len().min(20)]).unwrap();
+        assert!(check_recording_replaceable(&foreign).is_ok());
+        // A header length that overflows: not a header this program wrote, nor a panic.
+        let huge = [mcap::MAGIC, &[0x01], &u64::MAX.to_le_bytes()].concat();
+        std::fs::write(&foreign, huge).unwrap();
         assert!(check_recording_replaceable(&foreign).is_ok());
         let tmp = scratch_path(&rec);
         assert!(!tmp.exists() && tmp.parent() == rec.parent());
@@ -430,10 +476,17 @@ mod tests {
         let lock = std::fs::File::open(&locked).unwrap();
         lock.lock().unwrap();
         if !std::path::Path::new(&format!("/proc/{dead}")).exists() {
+            // Not while a destination is only checked or its scratch name chosen.
             scratch_path(&rec);
+            assert!(check_recording_replaceable(&rec).is_ok());
+            assert!(left.iter().all(|p| p.exists()), "{left:?}");
+            // Not a command's own input.
+            remove_stale_scratch(&rec, &[&left[0]]);
+            assert!(left[0].exists() && !left[1].exists());
+            remove_stale_scratch(&rec, &[]);
             assert!(left.iter().all(|p| !p.exists()), "{left:?}");
             assert!(tmp.exists() && locked.exists() && foreign.exists() && odd.exists());
-            scratch_path(&dir.join("a.tmp.mcap"));
+            remove_stale_scratch(&dir.join("a.tmp.mcap"), &[]);
             assert!(!odd.exists());
         }
         drop(lock);

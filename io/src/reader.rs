@@ -710,6 +710,7 @@ pub fn repair_with_stop(
         program_version: String::new(),
     });
     if crate::files::same_file(source, dest) {
+        crate::files::check_own_recording(dest).map_err(RepairError::Destination)?;
         crate::files::check_not_being_written(dest).map_err(RepairError::Destination)?;
     } else {
         crate::files::check_recording_replaceable(dest).map_err(RepairError::Destination)?;

@@ -185,9 +185,10 @@ pub struct Config {
     /// CFL number `λ` of the adaptive step (Ihmsen et al. 2010):
     /// `Δt = min(λ·d/(c + v_max), λ_a·√(d/a_max))` with `λ_a = λ/2`, `d = 2r`.
     pub cfl: f32,
-    /// Smallest time step (s); default 10⁻⁶ s. A step is never shorter, even where the CFL
-    /// condition asks for less, so a `dt_min` above it lets the fluid blow up;
-    /// `dt_min = dt_max` fixes the step at that value whatever the CFL condition says. An
+    /// Smallest time step (s); default 10⁻⁶ s. The CFL step is never taken shorter, even
+    /// where the condition asks for less (only the cut onto an output frame can shorten a
+    /// step further), so a `dt_min` above it lets the fluid blow up; `dt_min = dt_max` fixes
+    /// the step at that value whatever the CFL condition says. An
     /// engine with a fixed tick sets `frame_interval` to it and calls
     /// [`World::advance_frame`](crate::World::advance_frame) instead, which takes the stable
     /// steps that end exactly on the tick.
