@@ -118,6 +118,10 @@ fn diffuse_cost(opts: &Options, steps: usize) -> Result<DiffuseCost> {
         k_max: 2000.0,
         cap: n,
         kinetic_energy: Range { min: 0.5, max: 3.0 },
+        velocity_difference: Range {
+            min: crate::presets::REFERENCE_VELOCITY_DIFFERENCE[0],
+            max: crate::presets::REFERENCE_VELOCITY_DIFFERENCE[1],
+        },
         lifetime: 10.0,
         time_two_way: true,
         ..Default::default()

@@ -395,10 +395,24 @@ fn reference_dam_break(r: f32) -> Scene {
             max: [edge, edge, edge],
         }],
         body: Vec::new(),
-        diffuse: Some(diffuse([1.5, 5.0], [2.0, 7.0], 30.0, 650_000)),
+        diffuse: Some(diffuse(
+            REFERENCE_VELOCITY_DIFFERENCE,
+            REFERENCE_KINETIC_ENERGY,
+            30.0,
+            650_000,
+        )),
         output: Output::default(),
     }
 }
+
+/// The reference dam break's velocity-difference thresholds: scene 2's (1.5 to 5) scaled as
+/// its speeds, by the square root of the columns' heights (Froude), `√(1 m / 64 m)` = 1/8,
+/// since eq. 13 sums velocities.
+pub const REFERENCE_VELOCITY_DIFFERENCE: [f32; 2] = [1.5 / 8.0, 5.0 / 8.0];
+
+/// The reference dam break's kinetic-energy thresholds: scene 2's (2 to 7 J/kg) scaled as
+/// energies per unit mass, by the columns' heights, 1/64.
+pub const REFERENCE_KINETIC_ENERGY: [f32; 2] = [2.0 / 64.0, 7.0 / 64.0];
 
 /// The benchmark's fluid: the reference dam break at radius `r`, without output frames.
 pub fn reference_dam_break_config(r: f32) -> Result<sph_core::Config, crate::scene::SceneError> {

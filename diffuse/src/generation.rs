@@ -46,16 +46,34 @@ pub fn difference_weight(r: f32, h: f32) -> f32 {
     if r < h { 1.0 - r / h } else { 0.0 }
 }
 
+/// The reach of eq. 11's `W^D`: the kernel's smoothing length, half its support radius
+/// (`2r`, one particle spacing, at the default `h = 4r`). **\[choice\]** The paper's tables
+/// give `h = 1` m at 1 m spacing (Table 1), which only a smoothing length can be (a support
+/// of one spacing holds no neighbour), and with its smoothing length in eq. 11 the weight
+/// reaches only pairs closer than a spacing: fluid that an impact or a plunging front
+/// compresses. Read as our support radius instead (scheme.md §2 as written), eq. 13 summed
+/// `|v_ij|` over some 30 neighbours, and in any sheared flow every pair differs by the
+/// velocity gradient times its distance: scene 1 at its default size filled its cap with
+/// bubbles inside the collapsing column before the water reached the sphere (114,750 at
+/// 0.5 s, no spray up to 1 s), with either solver; with the smoothing length it emits at the
+/// surge's front from 0.27 s and at the sphere from about 1.2 s (`sph run dam-break-sphere
+/// --duration 2 --ply DIR`, 2026-12-18: 416 particles at 0.6 s, all within 5 m behind the
+/// front; 18,404 at 1.5 s, their median 6 m before the sphere's centre).
+pub fn difference_reach(h: f32) -> f32 {
+    0.5 * h
+}
+
 /// The velocity difference `v_i^diff = Σ_j |v_ij| λ_ij W^D_ij` over the fluid neighbours
-/// `j ≠ i` within `h` (eq. 13), with `|v_ij| λ_ij = |v_ij| − v_ij·x_ij/|x_ij|` (eq. 12 with
-/// the norms multiplied out). The candidates of the 27 cells around `i` are read from
+/// `j ≠ i` within the reach of `W^D` ([`difference_reach`]: half the support radius `h`)
+/// (eq. 13), with `|v_ij| λ_ij = |v_ij| − v_ij·x_ij/|x_ij|` (eq. 12 with the norms
+/// multiplied out). The candidates of the 27 cells around `i` are read from
 /// `columns` eight at a time, without a branch on them; each lane adds its own partial sum
 /// and the lanes are added in order, so the value does not depend on the threads. (The
 /// scalar loop through the grid's index order took about 1 ms of a 59,000-particle dam
 /// break's step for the some 6,000 emitters that pass the energy draw.)
 pub fn velocity_difference(fluid: &FluidState, columns: &FluidColumns, i: usize) -> f32 {
     let cols = columns.columns();
-    let h = fluid.kernel.support_radius();
+    let h = difference_reach(fluid.kernel.support_radius());
     let (xi, vi) = (fluid.positions[i], fluid.velocities[i]);
     let splat = |v: &Vector3<f32>| (Lane::splat(v.x), Lane::splat(v.y), Lane::splat(v.z));
     let ((px, py, pz), (qx, qy, qz)) = (splat(&xi), splat(&vi));
@@ -473,8 +491,9 @@ mod tests {
             for j in 0..x.len() {
                 let (xij, vij) = (x[i] - x[j], v[i] - v[j]);
                 let d = xij.norm();
-                if j != i && d > 0.0 && d < h {
-                    let w = approach_weight(&vij, &xij) * difference_weight(d, h);
+                // Half the support radius, written out.
+                if j != i && d > 0.0 && d < 0.5 * h {
+                    let w = approach_weight(&vij, &xij) * difference_weight(d, 0.5 * h);
                     exact += (vij.norm() * w) as f64;
                 }
             }

@@ -668,9 +668,15 @@ fn no_diffuse_particle_is_born_inside_a_body() {
 fn dam_break_emission_concentrates_at_the_impact() {
     let mut world = dam_break(0.005);
     // The paper's thresholds are for columns tens of metres high; this one is 0.3 m, so its
-    // speeds (≤ √(2gH) ≈ 2.4 m/s) call for an energy map from 0.5 to 2 J/kg.
+    // speeds (≤ √(2gH) ≈ 2.4 m/s) call for an energy map from 0.5 to 2 J/kg, and for scene
+    // 2's velocity-difference map scaled as its speeds are, by √(0.3 m / 64 m) = 0.068
+    // (Froude): 0.1 to 0.35 for 1.5 to 5.
     let mut sys = DiffuseSystem::new(DiffuseConfig {
         kinetic_energy: Range { min: 0.5, max: 2.0 },
+        velocity_difference: Range {
+            min: 0.1,
+            max: 0.35,
+        },
         ..Default::default()
     })
     .unwrap();
@@ -763,7 +769,11 @@ fn run_with_threads(threads: usize) -> (Vec<u32>, u64) {
         let mut world = dam_break(0.01);
         let mut sys = DiffuseSystem::new(DiffuseConfig {
             kinetic_energy: Range { min: 0.2, max: 2.0 },
-            velocity_difference: Range { min: 0.5, max: 3.0 },
+            // Scaled to the 0.3 m column as in `dam_break_emission_concentrates_at_the_impact`.
+            velocity_difference: Range {
+                min: 0.1,
+                max: 0.35,
+            },
             k_max: 300.0,
             ..Default::default()
         })
@@ -799,8 +809,12 @@ fn skipping_hopeless_emitters_changes_nothing() {
     let mut world = dam_break(0.01);
     let config = DiffuseConfig {
         kinetic_energy: Range { min: 0.2, max: 2.0 },
-        velocity_difference: Range { min: 0.5, max: 3.0 },
-        k_max: 400.0,
+        // Scaled to the 0.3 m column as in `dam_break_emission_concentrates_at_the_impact`.
+        velocity_difference: Range {
+            min: 0.1,
+            max: 0.35,
+        },
+        k_max: 1500.0,
         ..Default::default()
     };
     let (mut rates, mut known, mut lazy) = (Vec::new(), Vec::new(), Vec::new());
