@@ -133,6 +133,44 @@ fn wall_offset(config: &Config) -> f32 {
 /// of the largest step seen stable.
 pub const VISCOUS_STEP: f32 = 0.05;
 
+/// Checks fluid particles given to a world: one velocity a particle, every position and
+/// velocity finite, every position within `lo..=hi`; the error names the entry.
+fn check_particles(
+    positions: &[Vector3<f32>],
+    velocities: &[Vector3<f32>],
+    lo: &Vector3<f32>,
+    hi: &Vector3<f32>,
+) -> Result<(), ConfigError> {
+    if velocities.len() != positions.len() {
+        return Err(ConfigError::new(
+            "velocities",
+            format!(
+                "{} velocities for {} particles",
+                velocities.len(),
+                positions.len()
+            ),
+        ));
+    }
+    for (i, (x, v)) in positions.iter().zip(velocities).enumerate() {
+        if !x.iter().all(|c| c.is_finite()) {
+            return Err(ConfigError::new(format!("positions[{i}]"), "is not finite"));
+        }
+        if !v.iter().all(|c| c.is_finite()) {
+            return Err(ConfigError::new(
+                format!("velocities[{i}]"),
+                "is not finite",
+            ));
+        }
+        if (0..3).any(|a| x[a] < lo[a] || x[a] > hi[a]) {
+            return Err(ConfigError::new(
+                format!("positions[{i}]"),
+                format!("({}, {}, {}) is outside the domain", x.x, x.y, x.z),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Refuses saved walls (body 0) that are not the ones `config` samples: another count of
 /// particles or another box than [`wall_box`] at spacing `2r` (a state whose domain,
 /// particle radius or support radius was edited, or whose `walls` was switched on).
@@ -432,16 +470,6 @@ impl World {
         if positions.is_empty() {
             return Err(ConfigError::new("fluid", "there is no fluid particle"));
         }
-        if velocities.len() != positions.len() {
-            return Err(ConfigError::new(
-                "velocities",
-                format!(
-                    "{} velocities for {} particles",
-                    velocities.len(),
-                    positions.len()
-                ),
-            ));
-        }
         let domain_min = Vector3::from(config.domain.min);
         let domain_max = Vector3::from(config.domain.max);
         // New particles must lie inside the domain; a saved world's may also lie in the
@@ -451,27 +479,12 @@ impl World {
         } else {
             0.0
         };
-        let (lo, hi) = (
-            domain_min.add_scalar(-margin),
-            domain_max.add_scalar(margin),
-        );
-        for (i, (x, v)) in positions.iter().zip(&velocities).enumerate() {
-            if !x.iter().all(|c| c.is_finite()) {
-                return Err(ConfigError::new(format!("positions[{i}]"), "is not finite"));
-            }
-            if !v.iter().all(|c| c.is_finite()) {
-                return Err(ConfigError::new(
-                    format!("velocities[{i}]"),
-                    "is not finite",
-                ));
-            }
-            if (0..3).any(|a| x[a] < lo[a] || x[a] > hi[a]) {
-                return Err(ConfigError::new(
-                    format!("positions[{i}]"),
-                    format!("({}, {}, {}) is outside the domain", x.x, x.y, x.z),
-                ));
-            }
-        }
+        check_particles(
+            &positions,
+            &velocities,
+            &domain_min.add_scalar(-margin),
+            &domain_max.add_scalar(margin),
+        )?;
         let r = config.particle_radius;
         let h = config.support();
         let d = 2.0 * r;
@@ -754,16 +767,7 @@ impl World {
         positions: &[Vector3<f32>],
         velocities: &[Vector3<f32>],
     ) -> Result<(), ConfigError> {
-        if velocities.len() != positions.len() {
-            return Err(ConfigError::new(
-                "velocities",
-                format!(
-                    "{} velocities for {} particles",
-                    velocities.len(),
-                    positions.len()
-                ),
-            ));
-        }
+        check_particles(positions, velocities, &self.domain_min, &self.domain_max)?;
         if positions.is_empty() {
             return Ok(());
         }
@@ -777,24 +781,6 @@ impl World {
                     self.positions.len() as u64 + positions.len() as u64
                 ),
             ));
-        }
-        let (lo, hi) = (self.domain_min, self.domain_max);
-        for (i, (x, v)) in positions.iter().zip(velocities).enumerate() {
-            if !x.iter().all(|c| c.is_finite()) {
-                return Err(ConfigError::new(format!("positions[{i}]"), "is not finite"));
-            }
-            if !v.iter().all(|c| c.is_finite()) {
-                return Err(ConfigError::new(
-                    format!("velocities[{i}]"),
-                    "is not finite",
-                ));
-            }
-            if (0..3).any(|a| x[a] < lo[a] || x[a] > hi[a]) {
-                return Err(ConfigError::new(
-                    format!("positions[{i}]"),
-                    format!("({}, {}, {}) is outside the domain", x.x, x.y, x.z),
-                ));
-            }
         }
         let n = self.positions.len() + positions.len();
         self.positions.extend_from_slice(positions);
