@@ -117,6 +117,8 @@ fn diffuse_cost(opts: &Options, steps: usize) -> Result<DiffuseCost> {
     let config = DiffuseConfig {
         k_max: 2000.0,
         cap: n,
+        // Above the reference dam break's scaled energy map (0.031–0.11 J/kg), so that the
+        // nearly still fluid is left out and emission is the impact's.
         kinetic_energy: Range { min: 0.5, max: 3.0 },
         velocity_difference: Range {
             min: crate::presets::REFERENCE_VELOCITY_DIFFERENCE[0],

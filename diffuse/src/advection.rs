@@ -12,7 +12,8 @@ use sph_core::nalgebra::Vector3;
 use sph_core::{Aabb, CubicSpline};
 use std::cell::RefCell;
 
-/// The kind of a diffuse particle with `n` fluid neighbours: spray below `thresholds[0]`,
+/// The kind of a diffuse particle with `n` fluid neighbours (with the fluid the walls mirror,
+/// [`advect`]): spray below `thresholds[0]`,
 /// bubble above `thresholds[1]`, foam in between (scheme.md §3).
 #[inline]
 pub fn classify(n: u32, thresholds: [u32; 2]) -> Kind {
@@ -99,15 +100,23 @@ fn fluid_sums(kernel: &CubicSpline, x: &Vector3<f32>, pk: &Packed<6>) -> (u32, f
 /// which made a bubble within `h` of a wall, half its support solid, foam: 71% of scene 1's
 /// foam at 0.5 s lay on the floor and walls under some 30 m of water (a review,
 /// 2026-12-18).
+///
+/// Only a face `x` lies within `h` of on the domain's side is used (the nearer one where a
+/// thin domain puts both of an axis's faces within `h`), and only fluid on the domain's side
+/// of every face used is counted: fluid a little past a face (up to the wall layer) would
+/// otherwise count once as itself and once as its own image.
 #[inline]
 fn mirrored_neighbours(x: &Vector3<f32>, h: f32, walls: &Aabb, pk: &Packed<6>) -> u32 {
-    let face: [Option<f32>; 3] = std::array::from_fn(|a| {
-        if x[a] - walls.min[a] < h {
-            Some(walls.min[a])
-        } else if walls.max[a] - x[a] < h {
-            Some(walls.max[a])
-        } else {
-            None
+    // Per axis: the face and whether it is the upper one.
+    let face: [Option<(f32, bool)>; 3] = std::array::from_fn(|a| {
+        let (below, above) = (x[a] - walls.min[a], walls.max[a] - x[a]);
+        let near_min = (0.0..h).contains(&below);
+        let near_max = (0.0..h).contains(&above);
+        match (near_min, near_max) {
+            (true, true) if above < below => Some((walls.max[a], true)),
+            (true, _) => Some((walls.min[a], false)),
+            (false, true) => Some((walls.max[a], true)),
+            (false, false) => None,
         }
     });
     if face.iter().all(Option::is_none) {
@@ -119,16 +128,30 @@ fn mirrored_neighbours(x: &Vector3<f32>, h: f32, walls: &Aabb, pk: &Packed<6>) -
         if (0..3).any(|a| mask & (1 << a) != 0 && face[a].is_none()) {
             continue;
         }
+        let used = |a: usize| face[a].filter(|_| mask & (1 << a) != 0);
         // The mirror image of `x` in the chosen faces; `|x_j − m| = |m(x_j) − x|`.
-        let m: [f32; 3] = std::array::from_fn(|a| match face[a] {
-            Some(f) if mask & (1 << a) != 0 => 2.0 * f - x[a],
-            _ => x[a],
+        let m: [f32; 3] = std::array::from_fn(|a| match used(a) {
+            Some((f, _)) => 2.0 * f - x[a],
+            None => x[a],
         });
         let (px, py, pz) = (Lane::splat(m[0]), Lane::splat(m[1]), Lane::splat(m[2]));
+        // The domain's side of each face used: `b ≥ min` or `b ≤ max` (no limit otherwise).
+        let side = |a: usize| match used(a) {
+            Some((f, false)) => (Lane::splat(f), Lane::splat(f32::INFINITY)),
+            Some((f, true)) => (Lane::splat(f32::NEG_INFINITY), Lane::splat(f)),
+            None => (Lane::splat(f32::NEG_INFINITY), Lane::splat(f32::INFINITY)),
+        };
+        let ((lx, hx), (ly, hy), (lz, hz)) = (side(0), side(1), side(2));
         for ((&bx, &by), &bz) in pk.col(0).iter().zip(pk.col(1)).zip(pk.col(2)) {
             let (dx, dy, dz) = (px - bx, py - by, pz - bz);
             let r2 = dx * dx + dy * dy + dz * dz;
-            n += r2.simd_lt(h2).to_bitmask().count_ones();
+            let inside = bx.simd_ge(lx)
+                & bx.simd_le(hx)
+                & by.simd_ge(ly)
+                & by.simd_le(hy)
+                & bz.simd_ge(lz)
+                & bz.simd_le(hz);
+            n += (r2.simd_lt(h2) & inside).to_bitmask().count_ones();
         }
     }
     n
@@ -276,6 +299,52 @@ mod tests {
             let lane = std::array::from_fn(|l| v_l[l][a]);
             assert_eq!(sv[a].to_bits(), fold(lane).to_bits(), "axis {a}");
         }
+    }
+
+    /// The images count fluid on the domain's side of the faces only, from a particle inside
+    /// the domain, through the nearer face of a thin one.
+    #[test]
+    fn mirror_images_count_fluid_inside_the_faces() {
+        let h = 0.02;
+        let walls = Aabb::new([0.0; 3], [0.1, 0.1, 0.1]);
+        let pack = |points: &[[f32; 3]]| {
+            let mut pk = Packed::<6>::default();
+            pk.start(points.len());
+            for (k, p) in points.iter().enumerate() {
+                pk.set(k, [p[0], p[1], p[2], 0.0, 0.0, 0.0]);
+            }
+            pk.finish(points.len());
+            pk
+        };
+        let x = Vector3::new(0.05, 0.003, 0.05);
+        // Fluid 3 mm above the floor is counted by its image too; fluid 2 mm past the floor
+        // (in the wall layer's reach) only as itself.
+        assert_eq!(
+            mirrored_neighbours(&x, h, &walls, &pack(&[[0.05, 0.003, 0.05]])),
+            1
+        );
+        assert_eq!(
+            mirrored_neighbours(&x, h, &walls, &pack(&[[0.05, -0.002, 0.05]])),
+            0
+        );
+        // A particle past a face has no image there.
+        let out = Vector3::new(0.05, -0.001, 0.05);
+        assert_eq!(
+            mirrored_neighbours(&out, h, &walls, &pack(&[[0.05, 0.003, 0.05]])),
+            0
+        );
+        // In a domain 3 cm thick both faces lie within h of a particle 1.8 cm up: the top,
+        // 1.2 cm away, is used, not the floor.
+        let thin = Aabb::new([0.0; 3], [0.1, 0.03, 0.1]);
+        let mid = Vector3::new(0.05, 0.018, 0.05);
+        assert_eq!(
+            mirrored_neighbours(&mid, h, &thin, &pack(&[[0.05, 0.029, 0.05]])),
+            1
+        );
+        assert_eq!(
+            mirrored_neighbours(&mid, h, &thin, &pack(&[[0.05, 0.001, 0.05]])),
+            0
+        );
     }
 
     #[test]

@@ -77,7 +77,8 @@ pub struct DiffuseConfig {
     /// Bubbles: `k_ext = 1` (eq. 28).
     pub bubble: KindParams,
     /// Fewer fluid neighbours than `neighbours[0]`: spray; more than `neighbours[1]`:
-    /// bubble; otherwise foam (scheme.md §3: 6 and 20).
+    /// bubble; otherwise foam (scheme.md §3: 6 and 20). The fluid the walls mirror counts
+    /// ([`crate::FluidState::walls`]).
     pub neighbours: [u32; 2],
     /// With `false`, every diffuse particle is advected as spray (the paper's Figure 11,
     /// left).

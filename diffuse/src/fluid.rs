@@ -184,7 +184,9 @@ pub struct FluidState<'a> {
     /// The domain; diffuse particles that leave it are deleted.
     pub domain: Aabb,
     /// The box whose faces are walls holding the fluid (a world's domain when it has walls),
-    /// or `None` for an open domain. A wall holds water as more water would: a diffuse
+    /// or `None` for an open domain. Its faces are the planes the fluid's first layer rests
+    /// `r` inside (the domain's faces), not the layer of wall particles beyond them, so that
+    /// the mirrored fluid continues the fluid's own lattice. A wall holds water as more water would: a diffuse
     /// particle's neighbour count for its class takes the fluid mirrored in each face within
     /// `h` of it too ([`crate::advection::advect`]), so a bubble beside a wall or on the floor
     /// under deep water is a bubble, not foam.

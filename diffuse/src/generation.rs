@@ -51,7 +51,8 @@ pub fn difference_weight(r: f32, h: f32) -> f32 {
 /// give `h = 1` m at 1 m spacing (Table 1), which only a smoothing length can be (a support
 /// of one spacing holds no neighbour), and with its smoothing length in eq. 11 the weight
 /// reaches only pairs closer than a spacing: fluid that an impact or a plunging front
-/// compresses. Read as our support radius instead (scheme.md §2 as written), eq. 13 summed
+/// compresses. (Table 3's `h = 4r` does not fit this reading; half the support radius is
+/// used for every scene all the same.) Read as our support radius instead (scheme.md §2 as written), eq. 13 summed
 /// `|v_ij|` over some 30 neighbours, and in any sheared flow every pair differs by the
 /// velocity gradient times its distance: scene 1 at its default size filled its cap with
 /// bubbles inside the collapsing column before the water reached the sphere (114,750 at

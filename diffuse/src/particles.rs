@@ -2,7 +2,8 @@
 
 use sph_core::nalgebra::Vector3;
 
-/// Spray, foam or bubble (scheme.md §3).
+/// Spray, foam or bubble (scheme.md §3), by the fluid neighbours within `h`, the fluid the
+/// walls mirror included ([`crate::FluidState::walls`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[repr(u8)]
 pub enum Kind {

@@ -128,9 +128,15 @@ fn beside_a_wall_the_class_is_that_of_open_water() {
             Vector3::new(0.05, surface, 0.05),
             Kind::Foam,
         ),
+        // Foam by the fluid alone (14 neighbours on this lattice), a bubble with its images.
+        (
+            "along the floor's edge",
+            Vector3::new(0.6 * r, 0.6 * r, 0.05),
+            Kind::Bubble,
+        ),
         (
             "at the surface beside a wall",
-            Vector3::new(0.6 * r, surface, 0.05),
+            Vector3::new(1.6 * r, surface, 0.05),
             Kind::Foam,
         ),
         (
@@ -163,6 +169,11 @@ fn beside_a_wall_the_class_is_that_of_open_water() {
     });
     assert_eq!(open[0], Kind::Bubble);
     assert_eq!(open[3], Kind::Foam, "in a corner of an open domain");
+    assert_eq!(
+        open[5],
+        Kind::Foam,
+        "along the floor's edge in an open domain"
+    );
 }
 
 #[test]
@@ -405,6 +416,11 @@ fn a_fluid_state_that_does_not_fit_is_an_error_naming_its_field() {
         ..good
     };
     assert_eq!(field(&mut sys, &bad, 1e-3), "domain");
+    let bad = FluidState {
+        walls: Some(Aabb::new([0.0; 3], [f32::NAN, 1.0, 1.0])),
+        ..good
+    };
+    assert_eq!(field(&mut sys, &bad, 1e-3), "walls");
     for dt in [0.0, -1e-3, f32::NAN] {
         assert_eq!(field(&mut sys, &good, dt), "dt");
     }
