@@ -5,7 +5,8 @@ Usage: check_recording.py RECORDING.mcap [REPORT.json]
 Decodes every message of every channel with `mcap`, `mcap-protobuf-support` (the protobuf
 schemas embedded in the file) and `json` for /stats, and checks the channels against each
 other (/stats against /fluid and /diffuse, the domain box and the bodies in every frame) and,
-given the report the run wrote, against it: frame count, point counts, first points, body
+given the report the run wrote, against it: frame count, point counts, diffuse counts by kind
+(each kind present in some frame), first points, body
 names.
 """
 
@@ -171,6 +172,13 @@ def main(path, report_path=None):
             fail(f"t = {t}: /stats frame {stats[t]['frame']}, the run reported {fr['frame']}")
         if bodies.get(t, []) != fr.get("bodies", []):
             fail(f"t = {t}: bodies {bodies.get(t)}, the run reported {fr.get('bodies')}")
+        if "diffuse" in fr:
+            d = fr["diffuse"]
+            if seen_diffuse.get(t, [0, 0, 0]) != [d["spray"], d["foam"], d["bubble"]]:
+                fail(f"t = {t}: /diffuse holds {seen_diffuse.get(t)}, the run reported {d}")
+    # The short run CI records is long enough for the bodies to splash: every kind appears.
+    if not all(any(k[i] > 0 for k in seen_diffuse.values()) for i in range(3)):
+        fail("no frame holds spray, foam and bubbles at some time each: the run emitted too little")
     print(
         "check_recording: ok:",
         ", ".join(f"{k} {v}" for k, v in sorted(counts.items())),
