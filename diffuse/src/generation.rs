@@ -71,7 +71,10 @@ pub fn difference_reach(h: f32) -> f32 {
 /// `columns` eight at a time, without a branch on them; each lane adds its own partial sum
 /// and the lanes are added in order, so the value does not depend on the threads. (The
 /// scalar loop through the grid's index order took about 1 ms of a 59,000-particle dam
-/// break's step for the some 6,000 emitters that pass the energy draw.)
+/// break's step for the some 6,000 emitters that pass the energy draw. Reading only the 8 of
+/// the 27 cells that a reach of half a cell can touch made no difference: generation 1.03 and
+/// 0.87 ms a step against 1.01 and 0.90, `sph bench --solver dfsph --diffuse --steps 20`,
+/// alternating, 2026-12-18.)
 pub fn velocity_difference(fluid: &FluidState, columns: &FluidColumns, i: usize) -> f32 {
     let cols = columns.columns();
     let h = difference_reach(fluid.kernel.support_radius());
@@ -487,7 +490,12 @@ mod tests {
             obstacles: None,
         };
         let columns = FluidColumns::of(&fluid);
-        for i in [0, 500, 501, 777, 900, x.len() - 1] {
+        // The listed particles, and every fifth, which lie all over their cells.
+        let mut summed = 0;
+        for i in [0, 500, 501, 777, 900, x.len() - 1]
+            .into_iter()
+            .chain((0..x.len()).step_by(5))
+        {
             let mut exact = 0.0_f64;
             for j in 0..x.len() {
                 let (xij, vij) = (x[i] - x[j], v[i] - v[j]);
@@ -499,12 +507,16 @@ mod tests {
                 }
             }
             let got = velocity_difference(&fluid, &columns, i) as f64;
-            assert!(exact > 0.0, "particle {i} has moving neighbours");
+            summed += (exact > 0.0) as usize;
             assert!(
                 (got - exact).abs() <= 1e-5 * exact,
                 "particle {i}: {got} against {exact}"
             );
         }
+        assert!(
+            summed > 300,
+            "only {summed} particles had moving neighbours"
+        );
     }
 
     #[test]
