@@ -636,50 +636,59 @@ pub enum RepairError {
 /// CRC field; 0 for none) matches the bytes. A file too short for a footer, or without a
 /// summary, passes: the summary's reader decides.
 fn summary_crc_holds(bytes: &[u8]) -> bool {
-    // The footer record: opcode 0x02, length 20, then summary_start, summary_offset_start
-    // and summary_crc; the magic after it.
-    const FOOTER: usize = 1 + 8 + 20;
-    let Some(at) = bytes.len().checked_sub(mcap::MAGIC.len() + FOOTER) else {
+    let Some(f) = footer(bytes) else {
         return true;
     };
-    let footer = &bytes[at..at + FOOTER];
-    let u64_at = |k: usize| u64::from_le_bytes(footer[k..k + 8].try_into().expect("8 bytes"));
-    if footer[0] != 0x02 || u64_at(1) != 20 {
+    if f.summary_start == 0 || f.summary_crc == 0 {
         return true;
     }
-    let (start, crc) = (
-        u64_at(9),
-        u32::from_le_bytes(footer[25..29].try_into().expect("4 bytes")),
-    );
-    if start == 0 || crc == 0 {
-        return true;
-    }
-    let Some(summary) = usize::try_from(start)
+    let Some(summary) = usize::try_from(f.summary_start)
         .ok()
-        .and_then(|s| bytes.get(s..at + 25))
+        .and_then(|s| bytes.get(s..f.at + 25))
     else {
         return false;
     };
-    crc32fast::hash(summary) == crc
+    crc32fast::hash(summary) == f.summary_crc
 }
 
 /// Whether every record of the summary section (from the footer's `summary_start` to the
 /// footer) has its length fields inside it ([`Records`]), so that the summary's parser never
 /// reserves a damaged length. A file without a footer or a summary passes: the parser decides.
 fn summary_fields_fit(bytes: &[u8]) -> bool {
-    const FOOTER: usize = 1 + 8 + 20;
-    let Some(at) = bytes.len().checked_sub(mcap::MAGIC.len() + FOOTER) else {
+    let Some(f) = footer(bytes) else {
         return true;
     };
+    match usize::try_from(f.summary_start)
+        .ok()
+        .filter(|&s| s > 0 && s <= f.at)
+    {
+        Some(s) => Records::of_section(&bytes[s..f.at], s).all(|r| r.is_ok()),
+        None => f.summary_start == 0,
+    }
+}
+
+/// The footer record at a file's end: where it starts, `summary_start` and `summary_crc`.
+struct Footer {
+    at: usize,
+    summary_start: u64,
+    summary_crc: u32,
+}
+
+/// The footer record before the closing magic (opcode 0x02, length 20, then summary_start,
+/// summary_offset_start and summary_crc), if the file ends with one.
+fn footer(bytes: &[u8]) -> Option<Footer> {
+    const FOOTER: usize = 1 + 8 + 20;
+    let at = bytes.len().checked_sub(mcap::MAGIC.len() + FOOTER)?;
     let footer = &bytes[at..at + FOOTER];
-    if footer[0] != 0x02 {
-        return true;
+    let u64_at = |k: usize| u64::from_le_bytes(footer[k..k + 8].try_into().expect("8 bytes"));
+    if footer[0] != 0x02 || u64_at(1) != 20 {
+        return None;
     }
-    let start = u64::from_le_bytes(footer[9..17].try_into().expect("8 bytes"));
-    match usize::try_from(start).ok().filter(|&s| s > 0 && s <= at) {
-        Some(s) => Records::of_section(&bytes[s..at], s).all(|r| r.is_ok()),
-        None => start == 0,
-    }
+    Some(Footer {
+        at,
+        summary_start: u64_at(9),
+        summary_crc: u32::from_le_bytes(footer[25..29].try_into().expect("4 bytes")),
+    })
 }
 
 /// Copies every intact frame of the recording at `source`, and its scene, into a new,
